@@ -1,0 +1,332 @@
+"""The offline-RL algorithm base: every algorithm of the package (TAP, BC, IQL, CQL, TD3+BC, TT) derives from it.
+
+It is a :class:`stable_baselines3.common.base_class.BaseAlgorithm`, so SB3's logger, callbacks, ``save``/``load`` and
+``evaluate_policy`` work unchanged. What differs from online SB3 algorithms:
+
+- the data is a fixed Minari dataset (``dataset=``: an id, a list of ids, or a loaded ``MinariDataset``); the env is
+  optional: without one, the spaces come from the dataset and an evaluation env is recovered from the dataset's spec
+  when something (e.g. ``EvalCallback``) asks for it;
+- ``learn(total_timesteps)`` counts gradient updates: one ``train_step`` per timestep, one callback ``on_step`` per
+  update;
+- ``save()`` never stores the dataset, and ``load(path)`` needs none (pass ``dataset=`` to ``load`` to resume training).
+
+A subclass supplies its networks (a policy class in ``policy_aliases``), ``_make_sampler`` (how the dataset becomes
+minibatches, and the normalisation fitted on it) and ``train_step(batch)``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from contextlib import AbstractContextManager, nullcontext
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from minari import MinariDataset
+from stable_baselines3.common import utils
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ProgressBarCallback
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_tap.common.policies import OfflinePolicy
+from sb3_tap.common.sampling import ArraySampler
+from sb3_tap.data import EpisodeData, load_episodes, recover_eval_env, resolve_datasets
+
+DatasetLike = str | MinariDataset | Sequence[str | MinariDataset]
+SelfOfflineAlgorithm = TypeVar("SelfOfflineAlgorithm", bound="OfflineAlgorithm")
+
+
+class GradientStepProgressBar(ProgressBarCallback):
+    """SB3's progress bar, advanced by one per gradient update instead of by the number of envs."""
+
+    def _on_step(self) -> bool:
+        self.pbar.update(1)
+        return True
+
+
+def describe_spaces_mismatch(
+    expected: tuple[spaces.Space, spaces.Space], given: tuple[spaces.Space, spaces.Space], expected_what: str, given_what: str
+) -> str | None:
+    """A message naming both sides when the (observation, action) spaces differ in shape or action bounds, else None."""
+    (exp_obs, exp_act), (giv_obs, giv_act) = expected, given
+    if not isinstance(giv_obs, spaces.Box) or exp_obs.shape != giv_obs.shape:
+        hint = (
+            " (wrap goal-conditioned envs with sb3_tap.wrappers.FlattenGoalObservation)"
+            if isinstance(giv_obs, spaces.Dict)
+            else ""
+        )
+        return f"observation space of {given_what} does not match {expected_what}: expected {exp_obs}, given {giv_obs}{hint}"
+    if not isinstance(giv_act, spaces.Box) or exp_act.shape != giv_act.shape:
+        return f"action space of {given_what} does not match {expected_what}: expected {exp_act}, given {giv_act}"
+    if not (np.allclose(exp_act.low, giv_act.low) and np.allclose(exp_act.high, giv_act.high)):
+        return f"action bounds of {given_what} do not match {expected_what}: expected {exp_act}, given {giv_act}"
+    return None
+
+
+class OfflineAlgorithm(BaseAlgorithm):
+    """Base class of offline algorithms trained on a fixed Minari dataset.
+
+    :param policy: policy class or alias from ``policy_aliases`` (e.g. ``"MlpPolicy"``)
+    :param dataset: Minari dataset id, list of ids (concatenated, e.g. medium + expert), or a loaded ``MinariDataset``;
+        may be None only when loading a saved model
+    :param env: optional env, VecEnv or env id used for evaluation; its spaces must match the dataset's
+    :param learning_rate: learning rate (constant or schedule of the remaining progress)
+    :param batch_size: minibatch size of one gradient update
+    :param mixed_precision: run forward passes under ``torch.autocast`` with bfloat16 (CPU and CUDA)
+    :param policy_kwargs: extra arguments for the policy (network sizes, ...)
+    :param stats_window_size: SB3 episode-statistics window
+    :param tensorboard_log: tensorboard log directory (None: no tensorboard)
+    :param verbose: 0 silent, 1 info, 2 debug
+    :param device: "auto", "cpu" or "cuda"
+    :param seed: seed for networks, minibatch sampling and planning
+    :param _init_setup_model: build the networks now (False when loading)
+    """
+
+    policy_aliases: ClassVar[dict[str, type[OfflinePolicy]]] = {}
+    policy: OfflinePolicy
+
+    def __init__(
+        self,
+        policy: str | type[OfflinePolicy],
+        dataset: DatasetLike | None = None,
+        env: GymEnv | str | None = None,
+        learning_rate: float | Schedule = 3e-4,
+        batch_size: int = 256,
+        mixed_precision: bool = False,
+        policy_kwargs: dict[str, Any] | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        verbose: int = 0,
+        device: torch.device | str = "auto",
+        seed: int | None = None,
+        _init_setup_model: bool = True,
+    ) -> None:
+        super().__init__(
+            policy,
+            env,
+            learning_rate,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            support_multi_env=True,
+            seed=seed,
+        )
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be a positive integer, got {batch_size}")
+        self.batch_size = batch_size
+        self.mixed_precision = mixed_precision
+        self.dataset_ids: list[str] = []
+        self._episodes: EpisodeData | None = None
+        self._sampler: ArraySampler | None = None
+        self._generator: torch.Generator | None = None
+        self._normalization_fitted = False
+        if dataset is not None:
+            self.set_dataset(dataset)
+        elif _init_setup_model and self.env is None:
+            raise ValueError(
+                f"{type(self).__name__} needs a dataset (a Minari id, a list of ids or a MinariDataset), got none"
+            )
+        if _init_setup_model:
+            self._setup_model()
+
+    # ----------------------------------------------------------------------------------------------------------------
+    # Data and env
+
+    def set_dataset(self, dataset: DatasetLike) -> None:
+        """Attach the training dataset (checked against the model's spaces); it is loaded, never saved."""
+        datasets = resolve_datasets(dataset)
+        episodes = load_episodes(datasets)
+        data_spaces = (episodes.observation_space, episodes.action_space)
+        if getattr(self, "observation_space", None) is not None:
+            message = describe_spaces_mismatch(
+                (self.observation_space, self.action_space),
+                data_spaces,
+                "the model/env",
+                f"dataset {list(episodes.dataset_ids)}",
+            )
+            if message:
+                raise ValueError(message)
+        else:
+            self.observation_space, self.action_space = data_spaces
+        self.dataset_ids = list(episodes.dataset_ids)
+        self._episodes = episodes
+        self._sampler = None
+
+    def get_env(self) -> VecEnv | None:
+        """The env given at construction, or one recovered from the dataset's spec (wrapped like SB3 wraps envs)."""
+        if self.env is None and self.dataset_ids:
+            env = self._wrap_env(recover_eval_env(self.dataset_ids), self.verbose)
+            message = describe_spaces_mismatch(
+                (self.observation_space, self.action_space),
+                (env.observation_space, env.action_space),
+                "the model",
+                "the recovered env",
+            )
+            if message:
+                raise ValueError(message)
+            self.env, self.n_envs = env, env.num_envs
+        return self.env
+
+    def make_eval_env(self) -> GymEnv:
+        """A fresh evaluation env recovered from the dataset's spec (for ``EvalCallback`` / ``evaluate_policy``)."""
+        if not self.dataset_ids:
+            raise ValueError("no dataset id is known to recover an evaluation env from; pass an env explicitly")
+        return recover_eval_env(self.dataset_ids)
+
+    # ----------------------------------------------------------------------------------------------------------------
+    # What subclasses supply
+
+    def _make_policy(self) -> OfflinePolicy:
+        """Build the policy (networks and optimizers); subclasses pass extra arguments here."""
+        return self.policy_class(self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs)
+
+    def _make_sampler(self, episodes: EpisodeData) -> ArraySampler:
+        """Turn the episodes into a minibatch sampler; fit the policy's normalisation unless ``_normalization_fitted``."""
+        raise NotImplementedError
+
+    def train_step(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor | float]:
+        """One gradient update on ``batch``; returns the metrics to log (averaged over ``log_interval`` updates)."""
+        raise NotImplementedError
+
+    # ----------------------------------------------------------------------------------------------------------------
+    # SB3 machinery
+
+    def _setup_model(self) -> None:
+        if getattr(self, "observation_space", None) is None:
+            raise ValueError("cannot build the model: no observation/action spaces (give a dataset or an env)")
+        if not isinstance(self.action_space, spaces.Box):
+            raise ValueError(f"expected a Box (continuous) action space, got {self.action_space}")
+        self._setup_lr_schedule()
+        self.set_random_seed(self.seed)
+        self.policy = self._make_policy().to(self.device)
+
+    def autocast(self) -> AbstractContextManager:
+        """``torch.autocast`` to bfloat16 when ``mixed_precision`` is on, else a no-op context."""
+        if not self.mixed_precision:
+            return nullcontext()
+        return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16)
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_episodes", "_sampler", "_generator"]
+
+    def _init_callback(self, callback: MaybeCallback, progress_bar: bool = False) -> BaseCallback:
+        callback = super()._init_callback(callback, progress_bar=False)
+        if progress_bar:
+            callback = CallbackList([callback, GradientStepProgressBar()])
+            callback.init_callback(self)
+        return callback
+
+    def _setup_learn(
+        self,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        reset_num_timesteps: bool = True,
+        tb_log_name: str = "run",
+        progress_bar: bool = False,
+    ) -> tuple[int, BaseCallback]:
+        # BaseAlgorithm._setup_learn resets the env to collect rollouts; offline training never steps it.
+        self.start_time = time.time_ns()
+        if reset_num_timesteps:
+            self.num_timesteps = 0
+        else:
+            total_timesteps += self.num_timesteps
+        self._total_timesteps = total_timesteps
+        self._num_timesteps_at_start = self.num_timesteps
+        if not self._custom_logger:
+            self._logger = utils.configure_logger(self.verbose, self.tensorboard_log, tb_log_name, reset_num_timesteps)
+        return total_timesteps, self._init_callback(callback, progress_bar)
+
+    def _training_sampler(self) -> ArraySampler:
+        if self._sampler is None:
+            if self._episodes is None:
+                raise ValueError(
+                    f"{type(self).__name__} has no dataset to train on: pass dataset= to the constructor or to load()"
+                )
+            self._sampler = self._make_sampler(self._episodes)
+            self._normalization_fitted = True
+        if self._generator is None:
+            self._generator = torch.Generator(device=self.device)
+            self._generator.manual_seed(self.seed if self.seed is not None else int(torch.randint(2**31, ()).item()))
+        return self._sampler
+
+    def learn(
+        self: SelfOfflineAlgorithm,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 1000,
+        tb_log_name: str | None = None,
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfOfflineAlgorithm:
+        """Train for ``total_timesteps`` gradient updates.
+
+        :param total_timesteps: number of gradient updates (added to the current count when ``reset_num_timesteps=False``)
+        :param callback: SB3 callback(s); ``on_step`` is called once per update
+        :param log_interval: dump the logger every this many updates
+        :param tb_log_name: tensorboard run name (default: the class name)
+        :param reset_num_timesteps: start counting from zero (False continues a previous ``learn``)
+        :param progress_bar: show a progress bar over the updates
+        """
+        if total_timesteps < 0:
+            raise ValueError(f"total_timesteps must be >= 0, got {total_timesteps}")
+        sampler = self._training_sampler()
+        total_timesteps, callback = self._setup_learn(
+            total_timesteps, callback, reset_num_timesteps, tb_log_name or type(self).__name__, progress_bar
+        )
+        callback.on_training_start(locals(), globals())
+        sums: dict[str, torch.Tensor | float] = {}
+        n_since_dump, dump_time, dump_step = 0, time.perf_counter(), self.num_timesteps
+        while self.num_timesteps < total_timesteps:
+            self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
+            self.policy.set_training_mode(True)
+            metrics = self.train_step(sampler.sample(self.batch_size, self._generator))
+            for name, value in metrics.items():
+                value = value.detach().float() if isinstance(value, torch.Tensor) else float(value)
+                sums[name] = sums[name] + value if name in sums else value
+            n_since_dump += 1
+            self.num_timesteps += 1
+            self._n_updates += 1
+            callback.update_locals(locals())
+            if not callback.on_step():
+                break
+            if log_interval > 0 and self.num_timesteps % log_interval == 0:
+                elapsed = time.perf_counter() - dump_time
+                self._record_metrics(sums, n_since_dump, (self.num_timesteps - dump_step) / max(elapsed, 1e-9))
+                sums, n_since_dump, dump_time, dump_step = {}, 0, time.perf_counter(), self.num_timesteps
+        if n_since_dump and log_interval > 0:
+            elapsed = time.perf_counter() - dump_time
+            self._record_metrics(sums, n_since_dump, (self.num_timesteps - dump_step) / max(elapsed, 1e-9))
+        callback.on_training_end()
+        return self
+
+    def _record_metrics(self, sums: dict[str, torch.Tensor | float], count: int, updates_per_second: float) -> None:
+        for name, total in sums.items():
+            self.logger.record(name if "/" in name else f"train/{name}", float(total) / count)
+        self.logger.record("train/n_updates", self._n_updates)
+        self.logger.record("time/gradient_steps_per_second", updates_per_second)
+        self.logger.record("time/time_elapsed", int((time.time_ns() - self.start_time) / 1e9), exclude="tensorboard")
+        self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
+        self.logger.dump(step=self.num_timesteps)
+
+    @classmethod
+    def load(  # type: ignore[override]
+        cls: type[SelfOfflineAlgorithm],
+        path: str,
+        env: GymEnv | None = None,
+        device: torch.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        dataset: DatasetLike | None = None,
+        **kwargs: Any,
+    ) -> SelfOfflineAlgorithm:
+        """Load a saved model; no dataset is needed to predict. Pass ``dataset=`` to continue training."""
+        model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
+        if dataset is not None:
+            model.set_dataset(dataset)
+        return model

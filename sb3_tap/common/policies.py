@@ -1,0 +1,76 @@
+"""The policy base class shared by every algorithm of the package."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+
+
+class OfflinePolicy(BasePolicy):
+    """A :class:`~stable_baselines3.common.policies.BasePolicy` that validates observations and owns normalisation.
+
+    Observation statistics live in buffers, so they are saved with the weights and a loaded model normalises raw
+    environment observations with no dataset present.
+
+    :param observation_space: flat Box observation space
+    :param action_space: Box action space
+    :param squash_output: whether the network outputs actions in [-1, 1] (rescaled to the bounds by SB3's ``predict``);
+        when False, ``predict`` clips the actions to the bounds
+    """
+
+    def __init__(self, observation_space: spaces.Space, action_space: spaces.Space, squash_output: bool = False) -> None:
+        if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
+            raise ValueError(f"expected a flat Box observation space, got {observation_space}")
+        if not isinstance(action_space, spaces.Box) or len(action_space.shape) != 1:
+            raise ValueError(f"expected a flat Box action space, got {action_space}")
+        super().__init__(observation_space, action_space, squash_output=squash_output)
+        obs_dim = observation_space.shape[0]
+        self.register_buffer("obs_mean", torch.zeros(obs_dim))
+        self.register_buffer("obs_std", torch.ones(obs_dim))
+
+    @property
+    def obs_dim(self) -> int:
+        return int(self.observation_space.shape[0])
+
+    @property
+    def action_dim(self) -> int:
+        return int(self.action_space.shape[0])
+
+    def set_observation_normalization(self, mean: np.ndarray, std: np.ndarray) -> None:
+        """Store the per-dimension observation mean/std used by :meth:`normalize_observation`."""
+        self.obs_mean.copy_(torch.as_tensor(np.asarray(mean), dtype=torch.float32))
+        self.obs_std.copy_(torch.as_tensor(np.asarray(std), dtype=torch.float32))
+
+    def normalize_observation(self, observation: torch.Tensor) -> torch.Tensor:
+        return (observation - self.obs_mean) / self.obs_std
+
+    def check_observation(self, observation: Any) -> None:
+        """Raise a ValueError naming expected and given when an observation cannot be planned on."""
+        if isinstance(observation, dict):
+            raise ValueError(
+                f"expected a flat observation of shape {self.observation_space.shape}, "
+                f"got a dict with keys {list(observation)};"
+                " wrap goal-conditioned envs with sb3_tap.wrappers.FlattenGoalObservation"
+            )
+        array = np.asarray(observation)
+        if not (np.issubdtype(array.dtype, np.floating) or np.issubdtype(array.dtype, np.integer)):
+            raise ValueError(f"expected a numeric observation (float32/float64), got dtype {array.dtype}")
+        shape = self.observation_space.shape
+        if array.shape != shape and (array.ndim != len(shape) + 1 or array.shape[1:] != shape):
+            raise ValueError(f"expected an observation of shape {shape} or (n_envs, *{shape}), got shape {array.shape}")
+        if not np.all(np.isfinite(array)):
+            raise ValueError(f"observation contains NaN or inf: {array}")
+
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        self.check_observation(observation)
+        return super().predict(np.asarray(observation, dtype=np.float32), state, episode_start, deterministic)
