@@ -254,6 +254,10 @@ class OfflineAlgorithm(BaseAlgorithm):
             self._generator.manual_seed(self.seed if self.seed is not None else int(torch.randint(2**31, ()).item()))
         return self._sampler
 
+    def _next_batch(self) -> dict[str, torch.Tensor]:
+        """The minibatch of the next update (subclasses with several training stages may switch data here)."""
+        return self._training_sampler().sample(self.batch_size, self._generator)
+
     def learn(
         self: SelfOfflineAlgorithm,
         total_timesteps: int,
@@ -274,7 +278,7 @@ class OfflineAlgorithm(BaseAlgorithm):
         """
         if total_timesteps < 0:
             raise ValueError(f"total_timesteps must be >= 0, got {total_timesteps}")
-        sampler = self._training_sampler()
+        self._training_sampler()  # build the data before the clock and the callbacks start
         total_timesteps, callback = self._setup_learn(
             total_timesteps, callback, reset_num_timesteps, tb_log_name or type(self).__name__, progress_bar
         )
@@ -284,7 +288,7 @@ class OfflineAlgorithm(BaseAlgorithm):
         while self.num_timesteps < total_timesteps:
             self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
             self.policy.set_training_mode(True)
-            metrics = self.train_step(sampler.sample(self.batch_size, self._generator))
+            metrics = self.train_step(self._next_batch())
             for name, value in metrics.items():
                 value = value.detach().float() if isinstance(value, torch.Tensor) else float(value)
                 sums[name] = sums[name] + value if name in sums else value

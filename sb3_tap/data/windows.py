@@ -283,6 +283,8 @@ class TrajectoryWindows:
     :param discount: discount of the values (reward-to-go).
     :param termination_penalty: added to the reward of the last step of terminated (not truncated) episodes before
         values are computed (-100 for locomotion as in the TAP paper; None for Adroit / AntMaze).
+    :param stats: normalise with these statistics instead of fitting them on ``episodes`` (a trained model's, when
+        training resumes on a dataset)
     :param drop_short: episodes shorter than ``latent_step`` raise a ValueError by default (they cannot fill a single
         latent code with real steps); with ``drop_short=True`` they are dropped with a warning instead.
     """
@@ -296,6 +298,7 @@ class TrajectoryWindows:
         termination_penalty: float | None = None,
         *,
         drop_short: bool = False,
+        stats: NormalizationStats | None = None,
     ) -> None:
         if int(latent_step) != latent_step or latent_step < 1:
             raise ValueError(f"latent_step must be a positive integer, got {latent_step!r}")
@@ -335,7 +338,9 @@ class TrajectoryWindows:
         )
         #: Raw (unnormalised) values of the real steps.
         self.values = discounted_returns_to_go(self.rewards, episodes.episode_starts, self.discount)
-        self.stats = NormalizationStats.from_episodes(episodes, self.values, rewards=self.rewards)
+        self.stats = (
+            stats if stats is not None else NormalizationStats.from_episodes(episodes, self.values, rewards=self.rewards)
+        )
         self._build_tokens()
 
     def _build_tokens(self) -> None:

@@ -1,0 +1,258 @@
+"""Planning in TAP's latent space: beam search (Algorithm 1 of the paper) and direct sampling.
+
+Every candidate is a sequence of codes z_1..z_n; the decoder turns it (with the current state) into n * L steps and
+the objective (Eq. 4) scores it:
+
+    g = sum_i gamma^i r_i + gamma^(nL) V_(nL-1) + alpha * ln(clip(p(z_1..z_n | s), 0, beta^n))
+
+with r and V de-normalised. V_t excludes r_t (the data layer's convention), so the bootstrap of a trajectory of m
+decoded steps is gamma^m V_(m-1) and every planned reward is counted exactly once. Steps the decoder flags as past the
+episode end (flag probability >= 0.5, and every step after one) contribute no reward and no bootstrap.
+
+The prior and the decoder are causal, so extending a candidate never changes what was decoded before: with
+``use_cache`` both keep key/value caches across beam steps (reordered when beams are re-selected) and only the new code
+is fed; the uncached path re-runs the full prefix and gives the same plans.
+
+Sampling is Gumbel-max with one torch generator per planned observation, so planning a batch of observations draws
+exactly what planning each of them alone would.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+
+from sb3_tap.common.transformer import KVCache
+from sb3_tap.tap.prior import LatentPrior
+from sb3_tap.tap.vqvae import TrajectoryVQVAE
+
+PLANNERS = ("beam", "prior", "uniform")
+
+
+@dataclass
+class PlannerConfig:
+    """Settings of the latent planner (defaults: the paper's locomotion settings).
+
+    :param horizon: planned steps H (a multiple of the latent step L)
+    :param beam_width: beams kept per step B
+    :param expansion: codes sampled per beam and step E (the first step samples B * E codes)
+    :param discount: gamma of the objective
+    :param ood_weight: alpha, weight of the out-of-distribution penalty
+    :param prob_threshold: beta; the penalty is active when p(z_1..z_n | s) < beta^n
+    :param planner: "beam" (beam search), "prior" (direct sampling of ``n_samples`` sequences from the prior) or
+        "uniform" (direct sampling of uniformly drawn codes; the penalty still uses the prior)
+    :param n_samples: sequences drawn by the direct-sampling planners
+    :param without_replacement: sample distinct codes (Gumbel top-k) at the first step and within each expansion
+    :param use_cache: incremental decoding with key/value caches (False re-runs full prefixes; same plans)
+    """
+
+    horizon: int = 15
+    beam_width: int = 64
+    expansion: int = 4
+    discount: float = 0.99
+    ood_weight: float = 500.0
+    prob_threshold: float = 0.05
+    planner: str = "beam"
+    n_samples: int = 2048
+    without_replacement: bool = False
+    use_cache: bool = True
+
+    def validate(self, latent_step: int, n_codes: int, sequence_length: int) -> None:
+        """Raise a ValueError naming expected and given for settings the model cannot plan with."""
+        if self.planner not in PLANNERS:
+            raise ValueError(f"planner must be one of {PLANNERS}, got {self.planner!r}")
+        if self.horizon < latent_step or self.horizon % latent_step != 0:
+            raise ValueError(f"horizon must be a positive multiple of latent_step={latent_step}, got {self.horizon}")
+        if self.horizon > sequence_length:
+            raise ValueError(f"horizon must be <= the training sequence_length={sequence_length}, got {self.horizon}")
+        if min(self.beam_width, self.expansion, self.n_samples) < 1:
+            raise ValueError(
+                "beam_width, expansion and n_samples must be positive, "
+                f"got {self.beam_width}, {self.expansion}, {self.n_samples}"
+            )
+        if not 0 < self.prob_threshold <= 1:
+            raise ValueError(f"prob_threshold (beta) must be in (0, 1], got {self.prob_threshold}")
+        if self.without_replacement and self.planner == "beam" and self.beam_width * self.expansion > n_codes:
+            raise ValueError(
+                f"sampling without replacement needs beam_width * expansion <= n_codes={n_codes}, "
+                f"got {self.beam_width} * {self.expansion} = {self.beam_width * self.expansion}"
+            )
+        if self.without_replacement and self.planner != "beam" and self.n_samples > n_codes:
+            raise ValueError(f"sampling without replacement needs n_samples <= n_codes={n_codes}, got {self.n_samples}")
+
+
+@dataclass
+class Plan:
+    """The best plan for each of N observations.
+
+    :param trajectory: de-normalised decoded steps (N, H, token_dim): state, action, reward, value, flag probability
+    :param codes: code indices (N, H // L)
+    :param objective: Eq. 4 of each plan (N,)
+    :param predicted_return: the return part of the objective, without the penalty (N,)
+    :param log_prob: log p(codes | s) under the prior (N,)
+    """
+
+    trajectory: torch.Tensor
+    codes: torch.Tensor
+    objective: torch.Tensor
+    predicted_return: torch.Tensor
+    log_prob: torch.Tensor
+
+
+def _gumbel(shape: tuple[int, ...], generators: list[torch.Generator], device: torch.device) -> torch.Tensor:
+    """Gumbel(0, 1) noise of shape (N, *shape), row j drawn from ``generators[j]`` alone."""
+    uniform = torch.stack([torch.rand(shape, generator=g, device=device) for g in generators])
+    return -torch.log(-torch.log(uniform.clamp_(1e-20, 1.0 - 1e-7)))
+
+
+def sample_codes(
+    log_probs: torch.Tensor, count: int, generators: list[torch.Generator], without_replacement: bool = False
+) -> torch.Tensor:
+    """Draw ``count`` codes for each of the (N, R) distributions ``log_probs`` (N, R, K); returns (N, R, count)."""
+    _, rows, k = log_probs.shape
+    if without_replacement:
+        return (log_probs + _gumbel((rows, k), generators, log_probs.device)).topk(count, dim=-1).indices
+    noise = _gumbel((rows, count, k), generators, log_probs.device)
+    return (log_probs[:, :, None, :] + noise).argmax(-1)
+
+
+class LatentPlanner:
+    """Plans with a trained VQ-VAE and prior.
+
+    :param vqvae: the VQ-VAE (its decoder and codebook are used)
+    :param prior: the prior over codes
+    :param token_mean: per-column mean to de-normalise decoded tokens (token_dim,)
+    :param token_std: per-column std to de-normalise decoded tokens (token_dim,)
+    :param config: planner settings
+    """
+
+    def __init__(
+        self,
+        vqvae: TrajectoryVQVAE,
+        prior: LatentPrior,
+        token_mean: torch.Tensor,
+        token_std: torch.Tensor,
+        config: PlannerConfig,
+    ) -> None:
+        config.validate(vqvae.latent_step, prior.n_codes, vqvae.sequence_length)
+        self.vqvae, self.prior, self.config = vqvae, prior, config
+        self.token_mean, self.token_std = token_mean, token_std
+        s, a = vqvae.observation_dim, vqvae.action_dim
+        self.reward_col, self.value_col, self.flag_col = s + a, s + a + 1, s + a + 2
+
+    # -- model calls, cached or not ------------------------------------------------------------------------------------
+
+    def _prior_log_probs(
+        self, observation: torch.Tensor, sequences: torch.Tensor, cache: KVCache | None, dtype: torch.dtype
+    ) -> torch.Tensor:
+        """log p(next code | sequence, s) for every row; the cache (when used) already holds all but the last code."""
+        if cache is None:
+            logits = self.prior.logits(observation, sequences)[:, -1]
+        else:
+            new = sequences[:, -1:] if sequences.shape[1] else None
+            logits = self.prior.logits(observation, new, cache)[:, -1]
+        return F.log_softmax(logits.float(), dim=-1)
+
+    def _decode_new_steps(self, observation: torch.Tensor, sequences: torch.Tensor, cache: KVCache | None) -> torch.Tensor:
+        """De-normalised decoded steps of each sequence's last code (rows, L, token_dim)."""
+        latent_step = self.vqvae.latent_step
+        if cache is None:
+            steps = self.vqvae.decode(self.vqvae.quantizer.lookup(sequences), observation)[:, -latent_step:]
+        else:
+            steps = self.vqvae.decode(self.vqvae.quantizer.lookup(sequences[:, -1:]), observation, cache)
+        steps = steps.float()
+        flag = torch.sigmoid(steps[..., self.flag_col : self.flag_col + 1])
+        steps = torch.cat([steps[..., : self.flag_col], flag], dim=-1)
+        return steps * self.token_std + self.token_mean
+
+    # -- the search ----------------------------------------------------------------------------------------------------
+
+    @torch.no_grad()
+    def plan(self, observation: torch.Tensor, generators: list[torch.Generator]) -> Plan:
+        """Plan for N normalised observations (N, S), one generator per observation."""
+        config = self.config
+        n_envs = observation.shape[0]
+        if len(generators) != n_envs:
+            raise ValueError(f"expected one generator per observation ({n_envs}), got {len(generators)}")
+        if config.planner == "beam":
+            first, beam, expansion = config.beam_width * config.expansion, config.beam_width, config.expansion
+        else:
+            first, beam, expansion = config.n_samples, config.n_samples, 1
+        n_codes = config.horizon // self.vqvae.latent_step
+        device = observation.device
+        dtype = self.prior.head.weight.dtype if not torch.is_autocast_enabled(device.type) else torch.bfloat16
+        log_beta = math.log(config.prob_threshold)
+        discount = config.discount
+        step_discounts = discount ** torch.arange(self.vqvae.latent_step, device=device, dtype=torch.float32)
+
+        prior_cache = self.prior.new_cache(n_envs, dtype) if config.use_cache else None
+        env_index = torch.arange(n_envs, device=device)
+        rows_env = env_index  # env of every row of the prior's batch
+        sequences = torch.zeros(n_envs, 0, dtype=torch.long, device=device)  # prior rows' code sequences
+        row_log_prob = torch.zeros(n_envs, device=device)
+        decoder_cache: KVCache | None = None
+        cand_ret = cand_alive = cand_traj = None
+        for t in range(n_codes):
+            log_probs = self._prior_log_probs(observation[rows_env], sequences, prior_cache, dtype)
+            count = first if t == 0 else expansion
+            sampling = torch.zeros_like(log_probs) if config.planner == "uniform" else log_probs
+            rows_per_env = sampling.shape[0] // n_envs
+            codes = sample_codes(
+                sampling.view(n_envs, rows_per_env, -1), count, generators, config.without_replacement and count > 1
+            ).reshape(-1, count)  # (rows, count)
+            # candidates: every row extended by each of its sampled codes, row-major
+            parent = torch.arange(len(codes), device=device).repeat_interleave(count)
+            cand_seq = torch.cat([sequences[parent], codes.reshape(-1, 1)], dim=1)
+            cand_log_prob = row_log_prob[parent] + log_probs[parent, codes.reshape(-1)]
+            cand_env = rows_env[parent]
+            if config.use_cache:
+                if decoder_cache is None:
+                    decoder_cache = self.vqvae.new_decoder_cache(len(cand_seq), dtype)
+                else:
+                    decoder_cache.reorder(parent)
+            new_steps = self._decode_new_steps(observation[cand_env], cand_seq, decoder_cache)
+            cand_ret, cand_alive, cand_traj = self._accumulate(
+                new_steps, t, step_discounts, parent, cand_ret, cand_alive, cand_traj
+            )
+            n_steps = (t + 1) * self.vqvae.latent_step
+            bootstrap = discount**n_steps * new_steps[:, -1, self.value_col] * cand_alive
+            predicted = cand_ret + bootstrap
+            objective = predicted + config.ood_weight * cand_log_prob.clamp(max=(t + 1) * log_beta)
+            if t == n_codes - 1:
+                break
+            # keep the top `beam` candidates of every env (candidates are grouped by env, equally many per env)
+            per_env = objective.view(n_envs, -1)
+            keep = per_env.topk(min(beam, per_env.shape[1]), dim=1).indices
+            selected = (keep + env_index[:, None] * per_env.shape[1]).reshape(-1)
+            if prior_cache is not None:
+                prior_cache.reorder(parent[selected])
+            if decoder_cache is not None:
+                decoder_cache.reorder(selected)
+            sequences, row_log_prob, rows_env = cand_seq[selected], cand_log_prob[selected], cand_env[selected]
+            cand_ret, cand_alive, cand_traj = cand_ret[selected], cand_alive[selected], cand_traj[selected]
+        best = objective.view(n_envs, -1).argmax(1) + env_index * (len(objective) // n_envs)
+        return Plan(cand_traj[best], cand_seq[best], objective[best], predicted[best], cand_log_prob[best])
+
+    def _accumulate(
+        self,
+        new_steps: torch.Tensor,
+        t: int,
+        step_discounts: torch.Tensor,
+        parent: torch.Tensor,
+        ret: torch.Tensor | None,
+        alive: torch.Tensor | None,
+        trajectory: torch.Tensor | None,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Extend the parents' discounted reward sums, alive flags and trajectories with the new steps."""
+        latent_step = self.vqvae.latent_step
+        parent_alive = alive[parent] if alive is not None else torch.ones(len(new_steps), device=new_steps.device)
+        step_alive = parent_alive[:, None] * (new_steps[..., self.flag_col] < 0.5).float().cumprod(dim=1)
+        rewards = new_steps[..., self.reward_col] * step_alive * step_discounts
+        new_ret = self.config.discount ** (t * latent_step) * rewards.sum(1)
+        if ret is not None:
+            new_ret = ret[parent] + new_ret
+            new_steps = torch.cat([trajectory[parent], new_steps], dim=1)
+        return new_ret, step_alive[:, -1], new_steps

@@ -1,0 +1,173 @@
+"""TAP's policy: the VQ-VAE, the prior, the token normalisation and the latent planner behind ``predict``."""
+
+from __future__ import annotations
+
+import time
+from contextlib import nullcontext
+from typing import Any
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from stable_baselines3.common.type_aliases import Schedule
+
+from sb3_tap.common.policies import OfflinePolicy
+from sb3_tap.common.transformer import TransformerConfig, configure_adamw
+from sb3_tap.data import NormalizationStats
+from sb3_tap.tap.planning import LatentPlanner, Plan, PlannerConfig
+from sb3_tap.tap.prior import LatentPrior
+from sb3_tap.tap.vqvae import TrajectoryVQVAE
+
+
+class TAPPolicy(OfflinePolicy):
+    """Networks of the Trajectory Autoencoding Planner; ``predict`` plans in the latent space.
+
+    Defaults are the paper's locomotion configuration.
+
+    :param observation_space: flat Box observation space
+    :param action_space: Box action space
+    :param lr_schedule: learning-rate schedule (initial value used by AdamW)
+    :param n_layer: transformer layers (encoder, decoder and prior each)
+    :param n_head: attention heads
+    :param n_embd: transformer width
+    :param dropout: dropout probability
+    :param n_codes: codebook size K
+    :param code_dim: code width
+    :param latent_step: steps per code L
+    :param sequence_length: training window T (a multiple of L)
+    :param ema_decay: codebook EMA decay
+    :param restart_dead_codes: re-initialise unused codes during training (off in the paper)
+    :param prior_n_layer: layers of the prior (default: ``n_layer``)
+    :param prior_n_embd: width of the prior (default: ``n_embd``)
+    :param weight_decay: AdamW weight decay on linear weights
+    :param betas: AdamW betas
+    :param planner: planner settings (horizon, beam width, ...)
+    :param planning_seed: seed of the planner's draws under ``deterministic=True``
+    :param mixed_precision: plan under bfloat16 autocast
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        lr_schedule: Schedule,
+        n_layer: int = 4,
+        n_head: int = 4,
+        n_embd: int = 512,
+        dropout: float = 0.1,
+        n_codes: int = 512,
+        code_dim: int = 512,
+        latent_step: int = 3,
+        sequence_length: int = 24,
+        ema_decay: float = 0.99,
+        restart_dead_codes: bool = False,
+        prior_n_layer: int | None = None,
+        prior_n_embd: int | None = None,
+        weight_decay: float = 0.1,
+        betas: tuple[float, float] = (0.9, 0.95),
+        planner: PlannerConfig | None = None,
+        planning_seed: int = 0,
+        mixed_precision: bool = False,
+    ) -> None:
+        super().__init__(observation_space, action_space, squash_output=False)
+        self.architecture = dict(
+            n_layer=n_layer,
+            n_head=n_head,
+            n_embd=n_embd,
+            dropout=dropout,
+            n_codes=n_codes,
+            code_dim=code_dim,
+            latent_step=latent_step,
+            sequence_length=sequence_length,
+            ema_decay=ema_decay,
+            restart_dead_codes=restart_dead_codes,
+            prior_n_layer=prior_n_layer,
+            prior_n_embd=prior_n_embd,
+            weight_decay=weight_decay,
+            betas=betas,
+        )
+        self.planner_config = planner if planner is not None else PlannerConfig()
+        self.planning_seed = planning_seed
+        self.mixed_precision = mixed_precision
+        transformer = TransformerConfig(n_layer, n_head, n_embd, sequence_length, dropout)
+        self.vqvae = TrajectoryVQVAE(
+            self.obs_dim,
+            self.action_dim,
+            sequence_length,
+            latent_step,
+            n_codes,
+            code_dim,
+            transformer,
+            ema_decay=ema_decay,
+            restart_dead_codes=restart_dead_codes,
+        )
+        prior_config = TransformerConfig(prior_n_layer or n_layer, n_head, prior_n_embd or n_embd, sequence_length, dropout)
+        self.prior = LatentPrior(self.obs_dim, n_codes, sequence_length // latent_step, prior_config)
+        token_dim = self.vqvae.token_dim
+        # mean/std of every token column; the flag column stays (0, 1) so decoded probabilities pass through
+        self.register_buffer("token_mean", torch.zeros(token_dim))
+        self.register_buffer("token_std", torch.ones(token_dim))
+        self.optimizer = configure_adamw(self.vqvae, lr_schedule(1), weight_decay, betas)
+        self.prior_optimizer = configure_adamw(self.prior, lr_schedule(1), weight_decay, betas)
+        self._random_generators: torch.Generator | None = None
+        self.last_plan: Plan | None = None
+        self.last_planning_time = 0.0
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            self.architecture,
+            planner=self.planner_config,
+            planning_seed=self.planning_seed,
+            mixed_precision=self.mixed_precision,
+        )
+        return data
+
+    # -- normalisation ------------------------------------------------------------------------------------------------
+
+    def set_normalization(self, stats: NormalizationStats) -> None:
+        """Store the dataset statistics; a saved policy then normalises raw observations on its own."""
+        mean = np.concatenate([stats.obs_mean, stats.action_mean, [stats.reward_mean, stats.value_mean, 0.0]])
+        std = np.concatenate([stats.obs_std, stats.action_std, [stats.reward_std, stats.value_std, 1.0]])
+        self.token_mean.copy_(torch.as_tensor(mean, dtype=torch.float32))
+        self.token_std.copy_(torch.as_tensor(std, dtype=torch.float32))
+        self.set_observation_normalization(stats.obs_mean, stats.obs_std)
+
+    def normalization(self) -> NormalizationStats:
+        """The stored statistics as a :class:`~sb3_tap.data.NormalizationStats`."""
+        mean, std = self.token_mean.cpu().numpy(), self.token_std.cpu().numpy()
+        s, a = self.obs_dim, self.action_dim
+        return NormalizationStats(
+            mean[:s], std[:s], mean[s : s + a], std[s : s + a], mean[s + a], std[s + a], mean[-2], std[-2]
+        )
+
+    # -- planning -----------------------------------------------------------------------------------------------------
+
+    def make_planner(self) -> LatentPlanner:
+        return LatentPlanner(self.vqvae, self.prior, self.token_mean, self.token_std, self.planner_config)
+
+    def _generators(self, n: int, deterministic: bool) -> list[torch.Generator]:
+        """One generator per observation; under ``deterministic`` all start from ``planning_seed``."""
+        if deterministic:
+            seeds = [self.planning_seed] * n
+        else:
+            if self._random_generators is None:
+                self._random_generators = torch.Generator()
+                self._random_generators.seed()
+            seeds = torch.randint(2**62, (n,), generator=self._random_generators).tolist()
+        return [torch.Generator(device=self.device).manual_seed(int(seed)) for seed in seeds]
+
+    def plan(self, observation: torch.Tensor, deterministic: bool = True) -> Plan:
+        """Plan for raw observations (N, S); returns the best plan of each (de-normalised)."""
+        self.set_training_mode(False)
+        start = time.perf_counter()
+        normalized = self.normalize_observation(observation.float())
+        context = torch.autocast(self.device.type, dtype=torch.bfloat16) if self.mixed_precision else nullcontext()
+        with torch.inference_mode(), context:
+            plan = self.make_planner().plan(normalized, self._generators(len(observation), deterministic))
+        self.last_plan, self.last_planning_time = plan, time.perf_counter() - start
+        return plan
+
+    def _predict(self, observation: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
+        plan = self.plan(observation, deterministic)
+        return plan.trajectory[:, 0, self.obs_dim : self.obs_dim + self.action_dim]

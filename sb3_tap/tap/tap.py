@@ -1,0 +1,286 @@
+"""The Trajectory Autoencoding Planner (Jiang et al., "Efficient Planning in a Compact Latent Action Space").
+
+Training has the paper's two stages, counted in gradient updates by ``learn``:
+1. the state-conditional VQ-VAE on trajectory windows (masked MSE on s, a, r, V with action weight 5, BCE on the
+   past-end flag, commitment loss), until update ``prior_start``;
+2. the prior on the codes the frozen encoder gives every window (cross-entropy over K).
+
+``predict`` plans in the latent space (beam search by default) and executes the first action of the best plan
+(or the next ``replan_every`` actions of it).
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from stable_baselines3.common.type_aliases import GymEnv, Schedule
+
+from sb3_tap.common.offline_algorithm import DatasetLike, OfflineAlgorithm
+from sb3_tap.common.policies import OfflinePolicy
+from sb3_tap.common.sampling import ArraySampler
+from sb3_tap.data import EpisodeData, TrajectoryWindows, token_slices
+from sb3_tap.tap.planning import PlannerConfig
+from sb3_tap.tap.policies import TAPPolicy
+
+
+class TAP(OfflineAlgorithm):
+    """Trajectory Autoencoding Planner.
+
+    :param policy: ``"MlpPolicy"`` or a :class:`TAPPolicy` subclass; network sizes go in ``policy_kwargs``
+        (``n_layer``, ``n_head``, ``n_embd``, ``dropout``, ``n_codes``, ``code_dim``, ...)
+    :param dataset: Minari id, list of ids (concatenated) or ``MinariDataset``
+    :param env: optional evaluation env (its spaces must match the dataset's)
+    :param learning_rate: AdamW learning rate of both stages
+    :param batch_size: minibatch size
+    :param sequence_length: training window T in steps (a multiple of ``latent_step``)
+    :param latent_step: steps per latent code L
+    :param discount: discount of the values (returns-to-go) and of the planning objective
+    :param termination_penalty: reward added at true terminations (-100 for locomotion, None for Adroit/AntMaze)
+    :param prior_start: update at which the prior stage starts: an int, or a fraction of the first ``learn``'s total
+    :param action_weight: weight of the action reconstruction loss
+    :param commitment_weight: weight of the VQ commitment loss
+    :param max_grad_norm: gradient-norm clip
+    :param horizon: planning horizon H in steps (a multiple of L)
+    :param beam_width: beam width B
+    :param expansion: expansion factor E
+    :param ood_weight: alpha of the OOD penalty
+    :param prob_threshold: beta of the OOD penalty
+    :param planner: "beam", "prior" (direct sampling) or "uniform"
+    :param n_samples: sequences of the direct-sampling planners
+    :param without_replacement: sample distinct codes
+    :param use_cache: key/value caches during planning
+    :param replan_every: execute this many actions of a plan before planning again (1: replan every step)
+    :param planning_seed: seed of the planner under ``deterministic=True``
+    :param kwargs: the remaining :class:`~sb3_tap.common.offline_algorithm.OfflineAlgorithm` arguments
+        (``mixed_precision``, ``tensorboard_log``, ``verbose``, ``device``, ``seed``, ...)
+    """
+
+    policy_aliases: ClassVar[dict[str, type[OfflinePolicy]]] = {"MlpPolicy": TAPPolicy}
+    policy: TAPPolicy
+
+    def __init__(
+        self,
+        policy: str | type[TAPPolicy] = "MlpPolicy",
+        dataset: DatasetLike | None = None,
+        env: GymEnv | str | None = None,
+        learning_rate: float | Schedule = 2e-4,
+        batch_size: int = 512,
+        sequence_length: int = 24,
+        latent_step: int = 3,
+        discount: float = 0.99,
+        termination_penalty: float | None = None,
+        prior_start: float | int = 0.5,
+        action_weight: float = 5.0,
+        commitment_weight: float = 1.0,
+        max_grad_norm: float = 1.0,
+        horizon: int = 15,
+        beam_width: int = 64,
+        expansion: int = 4,
+        ood_weight: float = 500.0,
+        prob_threshold: float = 0.05,
+        planner: str = "beam",
+        n_samples: int = 2048,
+        without_replacement: bool = False,
+        use_cache: bool = True,
+        replan_every: int = 1,
+        planning_seed: int = 0,
+        **kwargs: Any,
+    ) -> None:
+        self.sequence_length, self.latent_step = sequence_length, latent_step
+        self.discount, self.termination_penalty = discount, termination_penalty
+        self.prior_start = prior_start
+        self.action_weight, self.commitment_weight, self.max_grad_norm = action_weight, commitment_weight, max_grad_norm
+        self.planner_config = PlannerConfig(
+            horizon,
+            beam_width,
+            expansion,
+            discount,
+            ood_weight,
+            prob_threshold,
+            planner,
+            n_samples,
+            without_replacement,
+            use_cache,
+        )
+        self.replan_every, self.planning_seed = replan_every, planning_seed
+        self.prior_start_update: int | None = None
+        self._code_sampler: ArraySampler | None = None
+        self._plan_actions: np.ndarray | None = None
+        self._plan_step = 0
+        super().__init__(policy, dataset, env, learning_rate=learning_rate, batch_size=batch_size, **kwargs)
+
+    # -- model and data -----------------------------------------------------------------------------------------------
+
+    def _make_policy(self) -> TAPPolicy:
+        if self.sequence_length < 1 or self.sequence_length % self.latent_step != 0:
+            raise ValueError(
+                f"sequence_length must be a positive multiple of latent_step={self.latent_step}, got {self.sequence_length}"
+            )
+        if not 1 <= self.replan_every <= self.planner_config.horizon:
+            raise ValueError(f"replan_every must be in [1, horizon={self.planner_config.horizon}], got {self.replan_every}")
+        n_codes = self.policy_kwargs.get("n_codes", 512)
+        self.planner_config.validate(self.latent_step, n_codes, self.sequence_length)
+        return self.policy_class(
+            self.observation_space,
+            self.action_space,
+            self.lr_schedule,
+            latent_step=self.latent_step,
+            sequence_length=self.sequence_length,
+            planner=self.planner_config,
+            planning_seed=self.planning_seed,
+            mixed_precision=self.mixed_precision,
+            **self.policy_kwargs,
+        )
+
+    def _make_sampler(self, episodes: EpisodeData) -> ArraySampler:
+        stats = self.policy.normalization() if self._normalization_fitted else None
+        windows = TrajectoryWindows(
+            episodes, self.sequence_length, self.latent_step, self.discount, self.termination_penalty, stats=stats
+        )
+        if not self._normalization_fitted:
+            self.policy.set_normalization(windows.stats)
+        return ArraySampler(
+            {"tokens": windows.tokens, "mask": windows.mask}, self.device, windows.starts, self.sequence_length
+        )
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        return ["policy", "policy.optimizer", "policy.prior_optimizer"], []
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_code_sampler", "_plan_actions", "_plan_step"]
+
+    # -- training -----------------------------------------------------------------------------------------------------
+
+    def _setup_learn(self, total_timesteps: int, *args: Any, **kwargs: Any) -> tuple[int, Any]:
+        total, callback = super()._setup_learn(total_timesteps, *args, **kwargs)
+        if self.prior_start_update is None or self.num_timesteps == 0:
+            start = self.prior_start
+            self.prior_start_update = round(start * total) if isinstance(start, float) else int(start)
+        return total, callback
+
+    @property
+    def in_prior_stage(self) -> bool:
+        return self.prior_start_update is not None and self.num_timesteps >= self.prior_start_update
+
+    def _next_batch(self) -> dict[str, torch.Tensor]:
+        if not self.in_prior_stage:
+            return super()._next_batch()
+        if self._code_sampler is None:
+            self._code_sampler = self._encode_dataset()
+        return self._code_sampler.sample(self.batch_size, self._generator)
+
+    @torch.no_grad()
+    def _encode_dataset(self, chunk: int = 2048) -> ArraySampler:
+        """Codes the frozen encoder assigns to every training window, with each window's first state."""
+        sampler = self._training_sampler()
+        assert sampler.starts is not None
+        self.policy.set_training_mode(False)
+        tokens, codes = sampler.arrays["tokens"], []
+        for begin in range(0, len(sampler), chunk):
+            rows = sampler.starts[begin : begin + chunk, None] + sampler.offsets
+            with self.autocast():
+                codes.append(self.policy.vqvae.quantizer.nearest(self.policy.vqvae.encode(tokens[rows])))
+        observations = tokens[sampler.starts, : self.policy.obs_dim]
+        return ArraySampler({"observations": observations.cpu().numpy(), "codes": torch.cat(codes).cpu().numpy()}, self.device)
+
+    def train_step(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor | float]:
+        if "codes" in batch:
+            return self._prior_step(batch)
+        return self._vqvae_step(batch)
+
+    def _optimize(self, loss: torch.Tensor, optimizer: torch.optim.Optimizer, module: torch.nn.Module) -> torch.Tensor:
+        self._update_learning_rate(optimizer)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(module.parameters(), self.max_grad_norm)
+        optimizer.step()
+        return grad_norm
+
+    def _vqvae_step(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor | float]:
+        tokens, mask = batch["tokens"], batch["mask"]
+        with self.autocast():
+            out = self.policy.vqvae(tokens)
+        reconstruction = out.reconstruction.float()
+        slices = token_slices(self.policy.obs_dim, self.policy.action_dim)
+        n_real = mask.sum().clamp(min=1.0)
+        losses = {}
+        for name in ("observation", "action", "reward", "value"):
+            columns = slices[name]
+            error = (reconstruction[..., columns] - tokens[..., columns]).pow(2).mean(-1)
+            losses[name] = (error * mask).sum() / n_real
+        flag = slices["flag"]
+        flag_loss = F.binary_cross_entropy_with_logits(reconstruction[..., flag], tokens[..., flag])
+        reconstruction_loss = (
+            losses["observation"] + self.action_weight * losses["action"] + losses["reward"] + losses["value"]
+        )
+        loss = reconstruction_loss + flag_loss + self.commitment_weight * out.commitment
+        grad_norm = self._optimize(loss, self.policy.optimizer, self.policy.vqvae)
+        return {
+            "train/vqvae_loss": loss.detach(),
+            "train/reconstruction_loss": reconstruction_loss.detach(),
+            **{f"train/reconstruction_{name}": value.detach() for name, value in losses.items()},
+            "train/flag_loss": flag_loss.detach(),
+            "train/commitment_loss": out.commitment.detach(),
+            "train/codebook_perplexity": out.codebook_stats["perplexity"],
+            "train/codebook_usage": out.codebook_stats["code_usage"],
+            "train/grad_norm": grad_norm.detach(),
+            "train/learning_rate": self.lr_schedule(self._current_progress_remaining),
+        }
+
+    def _prior_step(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor | float]:
+        with self.autocast():
+            loss = self.policy.prior.loss(batch["observations"], batch["codes"])
+        grad_norm = self._optimize(loss, self.policy.prior_optimizer, self.policy.prior)
+        return {
+            "train/prior_loss": loss.detach(),
+            "train/prior_grad_norm": grad_norm.detach(),
+            "train/learning_rate": self.lr_schedule(self._current_progress_remaining),
+        }
+
+    # -- acting -------------------------------------------------------------------------------------------------------
+
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """Plan for one observation or a batch (one per env) and return the action(s) to execute.
+
+        With ``replan_every = k > 1`` the next action of the last plan is returned for k - 1 calls (a new plan is made
+        earlier when an episode starts or the number of envs changes).
+        """
+        if self.replan_every == 1:
+            actions, state = self.policy.predict(observation, state, episode_start, deterministic)
+            self._record_planning()
+            return actions, state
+        self.policy.check_observation(observation)
+        obs = np.asarray(observation, dtype=np.float32)
+        single = obs.ndim == 1
+        batch = obs[None] if single else obs
+        restart = episode_start is not None and bool(np.any(episode_start))
+        if (
+            self._plan_actions is None
+            or len(self._plan_actions) != len(batch)
+            or self._plan_step >= self.replan_every
+            or restart
+        ):
+            plan = self.policy.plan(torch.as_tensor(batch, device=self.device), deterministic)
+            actions = plan.trajectory[:, :, self.policy.obs_dim : self.policy.obs_dim + self.policy.action_dim]
+            self._plan_actions, self._plan_step = actions.cpu().numpy(), 0
+            self._record_planning()
+        action = np.clip(self._plan_actions[:, self._plan_step], self.action_space.low, self.action_space.high)
+        self._plan_step += 1
+        return (action[0] if single else action), state
+
+    def _record_planning(self) -> None:
+        """Planning latency and predicted return, averaged into the next logger dump (e.g. EvalCallback's)."""
+        plan = self.policy.last_plan
+        if plan is None or getattr(self, "_logger", None) is None:
+            return
+        self.logger.record_mean("eval/planning_latency_ms", 1000.0 * self.policy.last_planning_time)
+        self.logger.record_mean("eval/predicted_return", float(plan.predicted_return.float().mean()))
