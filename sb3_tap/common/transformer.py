@@ -95,8 +95,9 @@ class KVCache:
         keys = self.keys.new_empty((self.keys.shape[0], len(index), *self.keys.shape[2:]))
         values = torch.empty_like(keys)
         if n:
-            keys[:, :, :, :n] = self.keys[:, :, :, :n].index_select(1, index)
-            values[:, :, :, :n] = self.values[:, :, :, :n].index_select(1, index)
+            # Gathering straight into the new buffers copies once (index_select then assignment copied twice).
+            torch.index_select(self.keys[:, :, :, :n], 1, index, out=keys[:, :, :, :n])
+            torch.index_select(self.values[:, :, :, :n], 1, index, out=values[:, :, :, :n])
         self.keys, self.values = keys, values
 
 
