@@ -14,6 +14,21 @@ from stable_baselines3.common.torch_layers import create_mlp
 from torch import nn
 
 
+def forward_fp32_head(net: nn.Sequential, inputs: torch.Tensor, n_head_modules: int = 1) -> torch.Tensor:
+    """Run ``net`` with its last ``n_head_modules`` modules (the output layer) outside autocast, in float32.
+
+    Under bfloat16 autocast a value of a few hundred (discounted locomotion returns) would be rounded to about +-1, the
+    size of the TD errors being fitted; the hidden layers, where the compute is, keep running in bfloat16.
+
+    :param net: an MLP ending with its output ``nn.Linear`` (and, e.g., a tanh)
+    :param inputs: the MLP's input
+    :param n_head_modules: how many trailing modules form the output head
+    """
+    hidden = net[:-n_head_modules](inputs)
+    with torch.autocast(device_type=hidden.device.type, enabled=False):
+        return net[-n_head_modules:](hidden.float())
+
+
 def build_mlp(
     input_dim: int, output_dim: int, net_arch: list[int], activation_fn: type[nn.Module] = nn.ReLU, squash_output: bool = False
 ) -> nn.Sequential:
@@ -58,11 +73,11 @@ class QNetworks(nn.Module):
         :param actions: ``(*batch_shape, action_dim)``
         """
         inputs = torch.cat([observations, actions], dim=-1)
-        return torch.stack([q_net(inputs).squeeze(-1) for q_net in self.q_networks])
+        return torch.stack([forward_fp32_head(q_net, inputs).squeeze(-1) for q_net in self.q_networks])
 
     def q1(self, observations: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """The first critic only (TD3's actor loss), shape ``batch_shape``."""
-        return self.q_networks[0](torch.cat([observations, actions], dim=-1)).squeeze(-1)
+        return forward_fp32_head(self.q_networks[0], torch.cat([observations, actions], dim=-1)).squeeze(-1)
 
     def min_q(self, observations: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """Minimum over the critics (clipped double-Q), shape ``batch_shape``."""
@@ -82,7 +97,7 @@ class ValueNetwork(nn.Module):
         self.net = build_mlp(obs_dim, 1, net_arch, activation_fn)
 
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
-        return self.net(observations).squeeze(-1)
+        return forward_fp32_head(self.net, observations).squeeze(-1)
 
 
 class DeterministicActor(nn.Module):
@@ -99,7 +114,7 @@ class DeterministicActor(nn.Module):
         self.net = build_mlp(obs_dim, action_dim, net_arch, activation_fn, squash_output=True)
 
     def forward(self, observations: torch.Tensor, deterministic: bool = True) -> torch.Tensor:
-        return self.net(observations)
+        return forward_fp32_head(self.net, observations, n_head_modules=2)  # the output Linear and its tanh
 
 
 class GaussianActor(nn.Module):
@@ -155,13 +170,16 @@ class GaussianActor(nn.Module):
     def mean_log_std(self, observations: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The Gaussian's mean (already tanh-ed for ``squash="mean"``) and clamped log-std."""
         features = self.latent(observations)
-        mean = self.mu(features)
-        if self.squash == "mean":
-            mean = torch.tanh(mean)
-        if isinstance(self.log_std, nn.Parameter):
-            log_std = self.log_std.expand_as(mean)
-        else:
-            log_std = self.log_std(features)
+        # Heads in float32 (see forward_fp32_head): log-probabilities feed the entropy tuning and CQL's importance weights.
+        with torch.autocast(device_type=features.device.type, enabled=False):
+            features = features.float()
+            mean = self.mu(features)
+            if self.squash == "mean":
+                mean = torch.tanh(mean)
+            if isinstance(self.log_std, nn.Parameter):
+                log_std = self.log_std.expand_as(mean)
+            else:
+                log_std = self.log_std(features)
         return mean, log_std.clamp(*self.log_std_bounds)
 
     def distribution(self, observations: torch.Tensor) -> DiagGaussianDistribution:

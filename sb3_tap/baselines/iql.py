@@ -1,0 +1,276 @@
+"""Implicit Q-Learning (Kostrikov, Nair & Levine, ICLR 2022), in the package's offline API.
+
+IQL never queries the critic on actions outside the dataset:
+
+- V(s) is fitted by expectile regression (expectile ``tau`` = 0.7) to the target critic's min Q(s, a) on dataset actions,
+  so V approaches an upper expectile of Q over the behaviour policy's actions (an in-sample "max");
+- Q(s, a) regresses ``r + gamma * (1 - done) * V(s')`` (twin critics, Polyak-averaged target);
+- the actor is extracted by advantage-weighted regression: maximise ``exp(beta * (Q - V)) * log pi(a | s)`` on dataset
+  actions, weights clipped at 100, with a cosine-decayed learning rate.
+
+Updates follow the reference's order: value, then actor and critic with the new value, then the target critic.
+Defaults are the paper's locomotion settings; ``reward_scaling="locomotion"`` applies its reward normalisation
+``1000 / (max episode return - min episode return)`` (leave None for other domains, e.g. sparse rewards).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from typing import Any, ClassVar, Literal
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from stable_baselines3.common.type_aliases import Schedule
+from stable_baselines3.common.utils import polyak_update
+from torch import nn
+
+from sb3_tap.common.mlp import (
+    DeterministicActor,
+    GaussianActor,
+    QNetworks,
+    ValueNetwork,
+    freeze,
+    set_learning_rate,
+    split_net_arch,
+)
+from sb3_tap.common.policies import OfflinePolicy
+from sb3_tap.common.transition_algorithm import TransitionOfflineAlgorithm
+from sb3_tap.data import EpisodeData
+
+
+def expectile_loss(diff: torch.Tensor, expectile: float) -> torch.Tensor:
+    """Asymmetric squared loss ``|expectile - 1(diff < 0)| * diff^2`` (mean), with ``diff = target - prediction``.
+
+    :param diff: residuals
+    :param expectile: in (0, 1); 0.5 is the mean squared error (up to a factor), values near 1 approach the maximum
+    """
+    weight = torch.where(diff < 0, 1.0 - expectile, expectile)
+    return (weight * diff.pow(2)).mean()
+
+
+class IQLPolicy(OfflinePolicy):
+    """Actor, twin critic (+ target) and value network of IQL, each with its own Adam optimizer.
+
+    :param observation_space: flat Box observation space
+    :param action_space: Box action space
+    :param lr_schedule: learning-rate schedule of the critic and value networks (its initial value sets Adam's)
+    :param actor_learning_rate: initial actor learning rate (the algorithm schedules it)
+    :param net_arch: hidden sizes, a list for all networks or ``dict(pi=..., qf=..., vf=...)``
+    :param activation_fn: hidden activation
+    :param n_critics: number of critics (min over them)
+    :param deterministic_actor: a deterministic tanh actor trained by advantage-weighted MSE instead of the Gaussian
+    :param log_std_bounds: clamp range of the Gaussian actor's state-independent log-std
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        lr_schedule: Schedule,
+        actor_learning_rate: float | None = None,
+        net_arch: list[int] | dict[str, list[int]] | None = None,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        n_critics: int = 2,
+        deterministic_actor: bool = False,
+        log_std_bounds: tuple[float, float] = (-5.0, 2.0),
+    ) -> None:
+        super().__init__(observation_space, action_space, squash_output=True)
+        self.net_arch = net_arch
+        self.activation_fn = activation_fn
+        self.n_critics = n_critics
+        self.deterministic_actor = deterministic_actor
+        self.log_std_bounds = log_std_bounds
+        self.actor_learning_rate = actor_learning_rate
+        arch = split_net_arch(net_arch, ("pi", "qf", "vf"))
+        if deterministic_actor:
+            self.actor: nn.Module = DeterministicActor(self.obs_dim, self.action_dim, arch["pi"], activation_fn)
+        else:
+            # The reference locomotion actor: tanh on the mean, one learned log-std per action dimension.
+            self.actor = GaussianActor(
+                self.obs_dim,
+                self.action_dim,
+                arch["pi"],
+                activation_fn,
+                squash="mean",
+                state_dependent_std=False,
+                log_std_bounds=log_std_bounds,
+            )
+        self.critic = QNetworks(self.obs_dim, self.action_dim, arch["qf"], activation_fn, n_critics)
+        self.critic_target = freeze(QNetworks(self.obs_dim, self.action_dim, arch["qf"], activation_fn, n_critics))
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.value = ValueNetwork(self.obs_dim, arch["vf"], activation_fn)
+        critic_lr = lr_schedule(1)
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=actor_learning_rate or critic_lr)
+        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=critic_lr)
+        self.value_optimizer = torch.optim.Adam(self.value.parameters(), lr=critic_lr)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.pop("normalize_images", None)  # not an argument of OfflinePolicy
+        data.update(
+            actor_learning_rate=self.actor_learning_rate,
+            net_arch=self.net_arch,
+            activation_fn=self.activation_fn,
+            n_critics=self.n_critics,
+            deterministic_actor=self.deterministic_actor,
+            log_std_bounds=self.log_std_bounds,
+        )
+        return data
+
+    def actor_log_prob(self, normalized_obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """Per-sample log-likelihood of dataset actions (minus the squared error for the deterministic actor)."""
+        if self.deterministic_actor:
+            return -(self.actor(normalized_obs) - actions).pow(2).sum(dim=-1)
+        return self.actor.log_prob(normalized_obs, actions)
+
+    def _predict(self, observation: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
+        return self.actor(self.normalize_observation(observation.float()), deterministic=deterministic)
+
+
+class IQL(TransitionOfflineAlgorithm):
+    """Implicit Q-Learning on a Minari dataset (see :class:`~sb3_tap.common.offline_algorithm.OfflineAlgorithm`).
+
+    :param policy: ``"MlpPolicy"`` or an :class:`IQLPolicy` subclass
+    :param dataset: Minari id, list of ids or ``MinariDataset``
+    :param learning_rate: critic and value learning rate (constant or schedule)
+    :param actor_learning_rate: initial actor learning rate (None: ``learning_rate``'s initial value)
+    :param actor_lr_schedule: ``"cosine"`` (the reference: decays to 0 over the ``learn`` call) or ``"constant"``
+    :param batch_size: minibatch size
+    :param gamma: discount factor
+    :param tau: Polyak coefficient of the target critic
+    :param expectile: expectile of the value regression
+    :param temperature: inverse temperature beta of the advantage weights ``exp(beta * A)``
+    :param max_weight: advantage weights are clipped at this value
+    :param reward_scaling: ``"locomotion"`` (``1000 / (max - min episode return)``), a constant factor, or None
+    :param kwargs: the remaining :class:`~sb3_tap.common.offline_algorithm.OfflineAlgorithm` arguments
+    """
+
+    policy_aliases: ClassVar[dict[str, type[OfflinePolicy]]] = {"MlpPolicy": IQLPolicy}
+    policy: IQLPolicy
+
+    def __init__(
+        self,
+        policy: str | type[IQLPolicy] = "MlpPolicy",
+        dataset: Any = None,
+        learning_rate: float | Schedule = 3e-4,
+        actor_learning_rate: float | None = None,
+        actor_lr_schedule: Literal["cosine", "constant"] = "cosine",
+        batch_size: int = 256,
+        gamma: float = 0.99,
+        tau: float = 0.005,
+        expectile: float = 0.7,
+        temperature: float = 3.0,
+        max_weight: float = 100.0,
+        reward_scaling: Literal["locomotion"] | float | None = None,
+        **kwargs: Any,
+    ) -> None:
+        if actor_lr_schedule not in ("cosine", "constant"):
+            raise ValueError(f"actor_lr_schedule must be 'cosine' or 'constant', got {actor_lr_schedule!r}")
+        if not 0.0 < expectile < 1.0:
+            raise ValueError(f"expectile must be in (0, 1), got {expectile}")
+        if not (reward_scaling is None or reward_scaling == "locomotion" or isinstance(reward_scaling, (int, float))):
+            raise ValueError(f"reward_scaling must be 'locomotion', a number or None, got {reward_scaling!r}")
+        self.actor_learning_rate = actor_learning_rate
+        self.actor_lr_schedule = actor_lr_schedule
+        self.gamma = gamma
+        self.tau = tau
+        self.expectile = expectile
+        self.temperature = temperature
+        self.max_weight = max_weight
+        self.reward_scaling = reward_scaling
+        self.reward_scale: float = 1.0
+        super().__init__(policy, dataset, learning_rate=learning_rate, batch_size=batch_size, **kwargs)
+
+    def _make_policy(self) -> IQLPolicy:
+        kwargs = {"actor_learning_rate": self.actor_learning_rate, **self.policy_kwargs}
+        return self.policy_class(self.observation_space, self.action_space, self.lr_schedule, **kwargs)
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        return ["policy", "policy.actor_optimizer", "policy.critic_optimizer", "policy.value_optimizer"], []
+
+    def _reward_scale(self, episodes: EpisodeData) -> float:
+        if self.reward_scaling is None:
+            scale = 1.0
+        elif self.reward_scaling == "locomotion":
+            returns = episodes.episode_returns()
+            spread = float(np.max(returns) - np.min(returns))
+            if spread <= 0.0:
+                warnings.warn("all episode returns are equal: locomotion reward scaling is undefined, rewards left unscaled")
+                scale = 1.0
+            else:
+                scale = 1000.0 / spread
+        else:
+            scale = float(self.reward_scaling)
+        self.reward_scale = scale
+        return scale
+
+    def _learning_rates(self) -> tuple[float, float]:
+        """Current (critic/value, actor) learning rates."""
+        progress = self._current_progress_remaining
+        critic_lr = self.lr_schedule(progress)
+        actor_lr = self.actor_learning_rate if self.actor_learning_rate is not None else self.lr_schedule(1.0)
+        if self.actor_lr_schedule == "cosine":
+            # optax.cosine_decay_schedule over the whole run, as in the reference: 1 at the start, 0 at the end.
+            actor_lr *= 0.5 * (1.0 + math.cos(math.pi * (1.0 - progress)))
+        return critic_lr, actor_lr
+
+    def train_step(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor | float]:
+        policy = self.policy
+        critic_lr, actor_lr = self._learning_rates()
+        set_learning_rate(policy.critic_optimizer, critic_lr)
+        set_learning_rate(policy.value_optimizer, critic_lr)
+        set_learning_rate(policy.actor_optimizer, actor_lr)
+        obs, actions = batch["observations"], batch["actions"]
+
+        with torch.no_grad(), self.autocast():
+            target_q = policy.critic_target.min_q(obs, actions).float()
+
+        # Value: expectile regression towards the target critic on dataset actions.
+        with self.autocast():
+            value = policy.value(obs).float()
+            value_loss = expectile_loss(target_q - value, self.expectile)
+        policy.value_optimizer.zero_grad(set_to_none=True)
+        value_loss.backward()
+        policy.value_optimizer.step()
+
+        # Actor: advantage-weighted regression with the updated value.
+        with torch.no_grad(), self.autocast():
+            advantage = target_q - policy.value(obs).float()
+            next_value = policy.value(batch["next_observations"]).float()
+        weights = torch.exp(self.temperature * advantage).clamp(max=self.max_weight)
+        with self.autocast():
+            log_prob = policy.actor_log_prob(obs, actions).float()
+            actor_loss = -(weights * log_prob).mean()
+        policy.actor_optimizer.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        policy.actor_optimizer.step()
+
+        # Critic: one-step TD target through V(s'), never through an action the dataset does not contain.
+        td_target = batch["rewards"] + self.gamma * (1.0 - batch["terminations"]) * next_value
+        with self.autocast():
+            q_values = policy.critic(obs, actions).float()
+            critic_loss = (q_values - td_target).pow(2).mean(dim=1).sum()
+        policy.critic_optimizer.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        policy.critic_optimizer.step()
+        polyak_update(policy.critic.parameters(), policy.critic_target.parameters(), self.tau)
+
+        metrics: dict[str, torch.Tensor | float] = {
+            "train/value_loss": value_loss.detach(),
+            "train/critic_loss": critic_loss.detach(),
+            "train/actor_loss": actor_loss.detach(),
+            "train/q_mean": q_values.detach().mean(),
+            "train/v_mean": value.detach().mean(),
+            "train/advantage_mean": advantage.mean(),
+            "train/advantage_std": advantage.std(),
+            "train/weight_mean": weights.mean(),
+            "train/weight_std": weights.std(),
+            "train/weight_max": weights.max(),
+            "train/learning_rate": critic_lr,
+            "train/actor_learning_rate": actor_lr,
+        }
+        if not policy.deterministic_actor:
+            metrics["train/actor_log_std"] = policy.actor.log_std.detach().clamp(*policy.log_std_bounds).mean()
+        return metrics
