@@ -316,10 +316,10 @@ class TrajectoryWindows:
                     f"{len(short)} episode(s) are shorter than latent_step={latent_step}: {details}. "
                     "Pass drop_short=True to drop them."
                 )
-            warnings.warn(f"Dropping {len(short)} episode(s) shorter than latent_step={latent_step}: {details}")
             keep = episodes.episode_lengths >= latent_step
             if not keep.any():
                 raise ValueError(f"No episode has at least latent_step={latent_step} steps")
+            warnings.warn(f"Dropping {len(short)} episode(s) shorter than latent_step={latent_step}: {details}")
             episodes = episodes.select_episodes(keep)
 
         self.episodes = episodes
