@@ -80,7 +80,9 @@ def test_model_cache_matches_full_forward() -> None:
         full = model.logits(model.features(tokens))
         cache = model.new_cache(3, model.block_size)
         model.features(tokens[:, :5], cache)
-        step = [model.next_logits(model.features(tokens[:, i : i + 1], cache)[:, -1], (i + 1) % D) for i in range(5, 2 * D + 2)]
+        step = [
+            model.next_logits(model.features(tokens[:, i : i + 1], cache)[:, -1], (i + 1) % D) for i in range(5, 2 * D + 2)
+        ]
     assert full.shape == (3, 2 * D + 2, TINY["n_bins"])
     torch.testing.assert_close(torch.stack(step, dim=1), full[:, 5:])
 
