@@ -367,7 +367,7 @@ def random_policy_score(env: gym.Env, n_episodes: int, seed: int = 0) -> float:
     return float(np.mean([episode["rewards"].sum() for episode in episodes]))
 
 
-def _index_observations(observations: Any, index: np.ndarray | slice) -> Any:
+def _index_observations(observations: Any, index: Any) -> Any:
     if isinstance(observations, Mapping):
         return {key: _index_observations(value, index) for key, value in observations.items()}
     return observations[index]
@@ -466,7 +466,8 @@ def _checkpoint_callback(eval_env: gym.Env, checkpoint_freq: int, eval_episodes:
             path = save_dir / f"sac_{self.num_timesteps}_steps.zip"
             self.model.save(path)
             mean, std = evaluate_policy(self.model, eval_env, n_eval_episodes=eval_episodes, deterministic=True, warn=False)
-            self.checkpoints.append(Checkpoint(int(self.num_timesteps), str(path), float(mean), float(std)))
+            assert isinstance(mean, float) and isinstance(std, float)
+            self.checkpoints.append(Checkpoint(int(self.num_timesteps), str(path), mean, std))
             if self.verbose:
                 print(f"step {self.num_timesteps}: eval return {mean:.1f} +- {std:.1f}")
 
@@ -606,34 +607,29 @@ def generate_datasets(
     # The expert data defines ref_max_score, so it is collected even when only the other datasets are written.
     expert_episodes = rollout(expert, 30_000)
     ref_max_score = float(np.mean([episode["rewards"].sum() for episode in expert_episodes]))
-    common = {
-        "env": spec,
-        "ref_min_score": ref_min_score,
-        "ref_max_score": ref_max_score,
-        "algorithm_name": "SAC (stable-baselines3)",
-        "overwrite": overwrite,
-    }
     source = f"SAC {sac_steps} steps, expert checkpoint step {expert.step}, medium checkpoint step {medium.step}"
+
+    def write(name: str, episodes: list[dict[str, Any]], what: str) -> None:
+        written[name] = write_dataset(
+            ids[name],
+            episodes,
+            spec,
+            ref_min_score=ref_min_score,
+            ref_max_score=ref_max_score,
+            algorithm_name="SAC (stable-baselines3)",
+            description=f"D4RL-style '{name}' dataset for {spec.id}: {what} ({source}).",
+            overwrite=overwrite,
+        )
+
     written: dict[str, MinariDataset] = {}
     if "expert" in ids:
-        written["expert"] = write_dataset(
-            ids["expert"], expert_episodes, description=f"D4RL-style 'expert' dataset for {spec.id} ({source}).", **common
-        )
+        write("expert", expert_episodes, f"{dataset_steps} steps of the best checkpoint, stochastic actions")
     if "medium" in ids:
-        written["medium"] = write_dataset(
-            ids["medium"],
-            rollout(medium, 40_000),
-            description=f"D4RL-style 'medium' dataset for {spec.id} ({source}).",
-            **common,
-        )
+        write("medium", rollout(medium, 40_000), f"{dataset_steps} steps of the medium checkpoint, stochastic actions")
     if "medium-replay" in ids:
-        written["medium-replay"] = write_dataset(
-            ids["medium-replay"],
-            replay_buffer_episodes(model.replay_buffer, medium.step, env.action_space),
-            description=f"D4RL-style 'medium-replay' dataset for {spec.id}: the SAC replay buffer up to the medium "
-            f"checkpoint ({source}).",
-            **common,
-        )
+        assert isinstance(env.action_space, spaces.Box)
+        episodes = replay_buffer_episodes(model.replay_buffer, medium.step, env.action_space)
+        write("medium-replay", episodes, "the SAC replay buffer up to the medium checkpoint")
     summary = {
         "env": spec.id,
         "datasets": {name: dataset.spec.dataset_id for name, dataset in written.items()},

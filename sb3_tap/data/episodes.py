@@ -16,7 +16,7 @@ import os
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeAlias
 
 import gymnasium as gym
 import minari
@@ -27,7 +27,7 @@ from minari.storage.datasets_root_dir import get_dataset_path
 
 from sb3_tap.data.spaces import flatten_observation, flatten_observation_space
 
-DatasetLike = str | MinariDataset | Sequence[str | MinariDataset]
+DatasetLike: TypeAlias = str | MinariDataset | Sequence[str | MinariDataset]
 
 #: Actions may exceed the action-space bounds by this fraction of the bound range (at least this much in absolute terms)
 #: before they are rejected: float32 round-off of actions stored at exactly +-1 must not fail the check.
@@ -119,8 +119,8 @@ class EpisodeData:
     observation_space: spaces.Box
     action_space: spaces.Box
     dataset_ids: tuple[str, ...] = ()
-    source_episode_ids: np.ndarray = field(default=None)  # type: ignore[assignment]
-    source_dataset_index: np.ndarray = field(default=None)  # type: ignore[assignment]
+    source_episode_ids: np.ndarray = field(default=None)  # type: ignore[arg-type]
+    source_dataset_index: np.ndarray = field(default=None)  # type: ignore[arg-type]
 
     def __post_init__(self) -> None:
         self.episode_starts = np.asarray(self.episode_starts, dtype=np.int64)

@@ -56,7 +56,7 @@ def flatten_observation_space(space: spaces.Space) -> spaces.Box:
     """
     if isinstance(space, spaces.Box):
         return _flat_box(space)
-    if _is_goal_dict(space):
+    if isinstance(space, spaces.Dict) and _is_goal_dict(space):
         parts = [space.spaces[key] for key in GOAL_KEYS]
         if not all(isinstance(part, spaces.Box) for part in parts):
             raise ValueError(
@@ -98,7 +98,7 @@ def flatten_observation(obs: Any, space: spaces.Space) -> np.ndarray:
     """
     if isinstance(space, spaces.Box):
         return _flatten_box_values(obs, space, "observations")
-    if _is_goal_dict(space):
+    if isinstance(space, spaces.Dict) and _is_goal_dict(space):
         if not isinstance(obs, Mapping):
             raise ValueError(f"Expected a dict observation with keys {list(GOAL_KEYS)}, got {type(obs).__name__}")
         missing = [key for key in GOAL_KEYS if key not in obs]
