@@ -1,5 +1,6 @@
 """Dataset generation: write_dataset atomicity, replay-buffer episodes, and the SAC pipeline end to end (tiny)."""
 
+import dataclasses
 import json
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -176,3 +177,13 @@ def test_command_line(minari_root: Path, tmp_path: Path) -> None:
     assert "tinycli/pendulum/expert-v0" not in minari.list_local_datasets()
     medium_step = json.loads((tmp_path / "summary.json").read_text())["medium_step"]
     assert load_episodes("tinycli/pendulum/medium-replay-v0").n_steps == medium_step
+
+
+def test_eval_env_is_recorded_and_recovered(make_episodes: Callable[..., list]) -> None:
+    eval_spec = dataclasses.replace(gym.spec("InvertedPendulum-v5"), max_episode_steps=77)
+    dataset_id = "test/invertedpendulum/with-eval-env-v0"
+    write_dataset(
+        dataset_id, make_episodes(n_episodes=1, min_length=5, max_length=6), "InvertedPendulum-v5", eval_env=eval_spec
+    )
+    assert recover_eval_env(dataset_id).spec.max_episode_steps == 77
+    assert recover_eval_env(dataset_id, eval_env=False).spec.max_episode_steps == 1000
