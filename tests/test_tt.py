@@ -12,6 +12,7 @@ from gymnasium import spaces
 
 from sb3_tap.baselines.tt import TT, BeamSearchConfig, Discretizer, TTPolicy, random_tt_policy, time_tt_decisions
 from sb3_tap.baselines.tt.planning import filter_logits, sample_tokens
+from sb3_tap.common.transformer import KVCache
 
 OBS_DIM, ACT_DIM = 3, 2
 D = OBS_DIM + ACT_DIM + 2
@@ -121,6 +122,30 @@ def test_cached_and_uncached_plans_are_identical(with_context: bool) -> None:
     torch.testing.assert_close(cached.scores, uncached.scores)
     assert torch.equal(cached_state, uncached_state)  # both paths drew the same random numbers
     assert not torch.equal(cached.tokens[0], cached.tokens[1])
+
+
+def test_cached_planner_feeds_one_token_per_forward(monkeypatch: pytest.MonkeyPatch) -> None:
+    policy = make_policy(torch.float32)
+    model, lengths = policy.model, []
+    features = model.features
+
+    def recording(tokens: torch.Tensor, cache: KVCache | None = None) -> torch.Tensor:
+        lengths.append((tokens.shape[1], cache is not None))
+        return features(tokens, cache)
+
+    monkeypatch.setattr(model, "features", recording)
+    for use_cache in (True, False):
+        lengths.clear()
+        policy.planner.use_cache = use_cache
+        policy.plan(torch.randn(2, OBS_DIM))
+        if use_cache:
+            full = [length for length, cached in lengths if length > 1]
+            # one full forward for the prefix, then one per crop of the window (at most one per planned transition)
+            assert len(full) <= 1 + policy.planner.horizon and len(full) > 1
+            assert sum(length == 1 for length, _ in lengths) > 3 * len(full)
+            assert all(cached for _, cached in lengths)
+        else:
+            assert not any(cached for _, cached in lengths) and max(length for length, _ in lengths) == 3 * D - 1
 
 
 def test_float32_cached_plan_scores_match_uncached() -> None:
