@@ -20,6 +20,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 
 from sb3_tap.data.collect import env_dataset_name, env_spec_of, write_dataset
 
@@ -102,6 +103,15 @@ def scripted_episodes(
         episodes.append(_scripted_episode(env, rng, length, terminate, seed=seed * 1000 + index))
     env.close()
     return episodes
+
+
+@pytest.fixture(scope="session", autouse=True)
+def single_torch_thread() -> Iterator[None]:
+    """Tiny test models run fastest on one thread, and torch's thread pool degrades badly on a busy 2-core machine."""
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -227,7 +227,6 @@ class TAP(OfflineAlgorithm):
             "train/codebook_perplexity": out.codebook_stats["perplexity"],
             "train/codebook_usage": out.codebook_stats["code_usage"],
             "train/grad_norm": grad_norm.detach(),
-            "train/learning_rate": self.lr_schedule(self._current_progress_remaining),
         }
 
     def _prior_step(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor | float]:
@@ -237,7 +236,6 @@ class TAP(OfflineAlgorithm):
         return {
             "train/prior_loss": loss.detach(),
             "train/prior_grad_norm": grad_norm.detach(),
-            "train/learning_rate": self.lr_schedule(self._current_progress_remaining),
         }
 
     # -- acting -------------------------------------------------------------------------------------------------------

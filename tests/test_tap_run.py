@@ -1,0 +1,167 @@
+"""TAP as an SB3 algorithm: training stages, losses, save/load, callbacks, evaluate_policy and bad input."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from sb3_tap.tap import TAP, TAPPolicy
+
+TINY = dict(n_layer=1, n_head=2, n_embd=32, code_dim=16, n_codes=16, dropout=0.0)
+PLANNING = dict(horizon=6, beam_width=4, expansion=2)
+
+
+def tiny_tap(dataset_id: str, **kwargs) -> TAP:
+    settings = dict(policy_kwargs=TINY, batch_size=32, sequence_length=12, seed=0, **PLANNING)
+    settings.update(kwargs)
+    return TAP("MlpPolicy", dataset=dataset_id, **settings)
+
+
+def test_stage_shapes(tiny_dataset_id: str) -> None:
+    model = tiny_tap(tiny_dataset_id)
+    tokens = model._training_sampler().sample(5, torch.Generator().manual_seed(0))["tokens"]
+    obs_dim, act_dim = model.policy.obs_dim, model.policy.action_dim
+    assert tokens.shape == (5, 12, obs_dim + act_dim + 3)
+    out = model.policy.vqvae(tokens)
+    assert out.reconstruction.shape == tokens.shape
+    assert out.indices.shape == (5, 4)
+    assert model.policy.vqvae.encode(tokens).shape == (5, 4, 16)
+    logits = model.policy.prior.logits(tokens[:, 0, :obs_dim], out.indices[:, :-1])
+    assert logits.shape == (5, 4, 16)
+    plan = model.policy.plan(torch.zeros(2, obs_dim))
+    assert plan.trajectory.shape == (2, 6, obs_dim + act_dim + 3)
+
+
+def test_training_reduces_reconstruction_and_prior_loss(tiny_dataset_id: str, tmp_path: Path) -> None:
+    model = tiny_tap(tiny_dataset_id, prior_start=300, learning_rate=1e-3)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn(600, log_interval=50)
+    import pandas as pd
+
+    log = pd.read_csv(tmp_path / "progress.csv")
+    reconstruction = log["train/reconstruction_loss"].dropna().to_numpy()
+    prior = log["train/prior_loss"].dropna().to_numpy()
+    assert reconstruction[-1] < 0.6 * reconstruction[0]
+    assert prior[-1] < prior[0]
+    assert prior[0] < np.log(16) + 0.5  # cross-entropy starts near uniform over K = 16
+    assert {"train/codebook_perplexity", "train/codebook_usage", "train/commitment_loss", "train/flag_loss"} <= set(log)
+    assert "time/gradient_steps_per_second" in log
+    assert model.num_timesteps == 600 and model.in_prior_stage
+
+
+def test_prior_start_fraction_and_resume(tiny_dataset_id: str) -> None:
+    model = tiny_tap(tiny_dataset_id, prior_start=0.5)
+    model.learn(20, log_interval=0)
+    assert model.prior_start_update == 10 and model.num_timesteps == 20
+    vqvae_before = [p.detach().clone() for p in model.policy.vqvae.parameters()]
+    model.learn(10, log_interval=0, reset_num_timesteps=False)
+    assert model.num_timesteps == 30 and model.prior_start_update == 10
+    # the encoder stays frozen once the prior stage has started
+    assert all(torch.equal(a, b) for a, b in zip(vqvae_before, model.policy.vqvae.parameters(), strict=True))
+
+
+def test_save_load_round_trip_gives_identical_actions(tiny_dataset_id: str, tmp_path: Path) -> None:
+    model = tiny_tap(tiny_dataset_id)
+    model.learn(40, log_interval=0)
+    observations = np.random.default_rng(0).normal(size=(4, model.policy.obs_dim)).astype(np.float32)
+    before, _ = model.predict(observations, deterministic=True)
+    model.save(tmp_path / "tap.zip")
+    loaded = TAP.load(tmp_path / "tap.zip")  # no dataset needed
+    after, _ = loaded.predict(observations, deterministic=True)
+    np.testing.assert_array_equal(before, after)
+    assert loaded.policy.planner_config == model.policy.planner_config
+    torch.testing.assert_close(loaded.policy.token_std, model.policy.token_std)
+    assert loaded.dataset_ids == [tiny_dataset_id]
+    # optimizer states come back, so training can resume with the dataset given again
+    assert loaded.policy.optimizer.state_dict()["state"]
+    resumed = TAP.load(tmp_path / "tap.zip", dataset=tiny_dataset_id)
+    resumed.learn(5, log_interval=0, reset_num_timesteps=False)
+    assert resumed.num_timesteps == 45
+
+
+def test_callbacks_and_evaluate_policy(tiny_dataset_id: str, tmp_path: Path) -> None:
+    model = tiny_tap(tiny_dataset_id, tensorboard_log=str(tmp_path / "tb"))
+    eval_env = model.make_eval_env()
+    callbacks = CallbackList(
+        [
+            EvalCallback(eval_env, n_eval_episodes=1, eval_freq=15, log_path=str(tmp_path / "eval"), warn=False),
+            CheckpointCallback(save_freq=20, save_path=str(tmp_path / "ckpt"), name_prefix="tap"),
+        ]
+    )
+    model.learn(30, callback=callbacks, log_interval=10, progress_bar=True)
+    assert (tmp_path / "eval" / "evaluations.npz").exists()
+    assert (tmp_path / "ckpt" / "tap_20_steps.zip").exists()
+    assert list((tmp_path / "tb").rglob("events.out.tfevents*"))
+    mean_reward, _ = evaluate_policy(model, gym.make("InvertedPendulum-v5"), n_eval_episodes=2)
+    assert np.isfinite(mean_reward)
+
+
+def test_batched_predict_over_vec_env_matches_single_predicts(tiny_dataset_id: str) -> None:
+    model = tiny_tap(tiny_dataset_id)
+    model.learn(20, log_interval=0)
+    env = DummyVecEnv([lambda: gym.make("InvertedPendulum-v5")] * 3)
+    env.seed(0)
+    observations = env.reset()
+    batched, _ = model.predict(observations, deterministic=True)
+    singles = np.stack([model.predict(obs, deterministic=True)[0] for obs in observations])
+    np.testing.assert_allclose(batched, singles, atol=1e-6)
+
+
+def test_replan_every_executes_the_plan(tiny_dataset_id: str) -> None:
+    model = tiny_tap(tiny_dataset_id, replan_every=3)
+    model.learn(20, log_interval=0)
+    obs = np.zeros(model.policy.obs_dim, np.float32)
+    actions = [model.predict(obs, deterministic=True)[0] for _ in range(3)]
+    plan_actions = model.policy.last_plan.trajectory[0, :3, model.policy.obs_dim : model.policy.obs_dim + 1].numpy()
+    np.testing.assert_allclose(np.stack(actions), np.clip(plan_actions, -3, 3), atol=1e-6)
+    with pytest.raises(ValueError, match="replan_every"):
+        tiny_tap(tiny_dataset_id, replan_every=7)
+
+
+def test_mixed_precision_trains_and_plans(tiny_dataset_id: str) -> None:
+    model = tiny_tap(tiny_dataset_id, mixed_precision=True)
+    model.learn(20, log_interval=0)
+    action, _ = model.predict(np.zeros(model.policy.obs_dim, np.float32), deterministic=True)
+    assert np.all(np.isfinite(action))
+
+
+def test_env_with_other_spaces_than_the_dataset_is_rejected(tiny_dataset_id: str) -> None:
+    with pytest.raises(ValueError, match=r"observation space of dataset .* does not match"):
+        tiny_tap(tiny_dataset_id, env=gym.make("Pendulum-v1"))
+
+
+def test_loaded_model_rejects_env_with_other_spaces(tiny_dataset_id: str, tmp_path: Path) -> None:
+    model = tiny_tap(tiny_dataset_id)
+    model.save(tmp_path / "tap.zip")
+    with pytest.raises(ValueError, match="spaces do not match"):
+        TAP.load(tmp_path / "tap.zip", env=gym.make("Pendulum-v1"))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        (dict(sequence_length=13), "multiple of latent_step"),
+        (dict(horizon=7), "multiple of latent_step"),
+        (dict(beam_width=8, expansion=4, without_replacement=True), "n_codes=16"),
+    ],
+)
+def test_bad_settings_are_rejected(tiny_dataset_id: str, kwargs: dict, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        tiny_tap(tiny_dataset_id, **kwargs)
+
+
+def test_no_dataset_is_a_clear_error() -> None:
+    with pytest.raises(ValueError, match="needs a dataset"):
+        TAP("MlpPolicy")
+
+
+def test_policy_alias() -> None:
+    assert TAP.policy_aliases["MlpPolicy"] is TAPPolicy
