@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 from torch import nn
+from torch.nn.attention import SDPBackend, sdpa_kernel
 
 
 @dataclass
@@ -119,7 +120,12 @@ class CausalSelfAttention(nn.Module):
         if cache is None or cache.length == 0:
             if cache is not None:
                 cache.append(layer, k, v)
-            y = F.scaled_dot_product_attention(q, k, v, dropout_p=dropout, is_causal=True)
+            if torch.is_grad_enabled() and x.device.type == "cpu":
+                # the fused CPU kernel's backward is ~10x slower than plain matmuls on these short sequences (measured)
+                with sdpa_kernel(SDPBackend.MATH):
+                    y = F.scaled_dot_product_attention(q, k, v, dropout_p=dropout, is_causal=True)
+            else:
+                y = F.scaled_dot_product_attention(q, k, v, dropout_p=dropout, is_causal=True)
         else:
             past = cache.length
             k, v = cache.append(layer, k, v)
