@@ -189,6 +189,58 @@ def test_bc_reproduces_a_deterministic_behaviour_policy(deterministic_dataset_id
     assert abs(model.predict(obs, deterministic=True)[0][0] - behaviour_action(obs)) < 0.3
 
 
+@pytest.fixture(scope="module")
+def rewarded_actions_dataset_id() -> str:
+    """Pendulum-v1 states under uniform random actions in [-2, 2], with the reward rewritten to ``r = a``.
+
+    Every state sees the whole action range, and the best action in the data is +2 everywhere: an offline RL
+    algorithm should move towards it, BC should stay at the average action (about 0).
+    """
+    env = gym.make("Pendulum-v1")
+    rng = np.random.default_rng(0)
+    episodes = []
+    for index in range(10):
+        obs, _ = env.reset(seed=200 + index)
+        observations, actions = [obs], []
+        for _ in range(50):
+            action = rng.uniform(-2.0, 2.0, size=1).astype(np.float32)
+            obs, *_ = env.step(action)
+            observations.append(obs)
+            actions.append(action)
+        actions_array = np.stack(actions)
+        episodes.append(
+            {
+                "observations": np.stack(observations),
+                "actions": actions_array,
+                "rewards": actions_array[:, 0].astype(np.float64),
+                "terminations": np.zeros(len(actions), dtype=bool),
+                "truncations": np.arange(len(actions)) == len(actions) - 1,
+            }
+        )
+    env.close()
+    dataset_id = "test/pendulum/rewarded-actions-v0"
+    write_dataset(dataset_id, episodes, "Pendulum-v1")
+    return dataset_id
+
+
+@pytest.mark.parametrize("algorithm", [BC, IQL, CQL, TD3BC])
+def test_offline_rl_prefers_rewarded_actions(algorithm: type[OfflineAlgorithm], rewarded_actions_dataset_id: str) -> None:
+    # A short discount: the test checks that the critic's preference reaches the actor, not long-horizon credit. CQL's
+    # default actor (lr 1e-4, entropy coefficient starting at 1) moves too slowly for 600 updates: a faster, less
+    # entropic one here.
+    kwargs: dict[str, Any] = {} if algorithm is BC else {"gamma": 0.5}
+    if algorithm is CQL:
+        kwargs.update(actor_learning_rate=1e-3, ent_coef=0.1)
+    model = algorithm("MlpPolicy", rewarded_actions_dataset_id, **SMALL, **kwargs)
+    model.learn(600, log_interval=0)
+    states = load_episodes(rewarded_actions_dataset_id).observations[::7]
+    mean_action = float(model.predict(states, deterministic=True)[0].mean())
+    if algorithm is BC:
+        assert abs(mean_action) < 0.5, mean_action
+    else:
+        assert mean_action > 1.0, mean_action
+
+
 @pytest.mark.parametrize("algorithm", [IQL, CQL, TD3BC])
 def test_losses_decrease(algorithm: type[OfflineAlgorithm], tiny_dataset_id: str) -> None:
     model = algorithm("MlpPolicy", tiny_dataset_id, **SMALL)
