@@ -79,7 +79,7 @@ def test_model_cache_matches_full_forward() -> None:
     tokens = torch.randint(TINY["n_bins"], (3, 2 * D + 2))
     with torch.inference_mode():
         full = model.logits(model.features(tokens))
-        cache = model.new_cache(3, model.block_size)
+        cache = model.new_cache(model.block_size)
         model.features(tokens[:, :5], cache)
         step = [
             model.next_logits(model.features(tokens[:, i : i + 1], cache)[:, -1], (i + 1) % D) for i in range(5, 2 * D + 2)

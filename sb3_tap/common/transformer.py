@@ -15,7 +15,6 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 from torch import nn
-from torch.nn.attention import SDPBackend, sdpa_kernel
 
 
 @dataclass
@@ -43,45 +42,33 @@ class TransformerConfig:
 
 
 class KVCache:
-    """Keys and values of every layer for a batch of sequences, preallocated to ``max_length`` positions.
+    """Keys and values of every layer for a batch of sequences.
+
+    Each layer's keys/values are one contiguous ``(batch, heads, length, head_dim)`` tensor, grown by concatenation:
+    a beam search reorders the cache after every step, and a contiguous gather along the batch axis is several times
+    cheaper than gathering from a strided, preallocated buffer (measured, benchmarks/NOTES.md).
 
     :param n_layer: number of layers to cache
-    :param batch_size: number of sequences
-    :param n_head: attention heads
-    :param head_dim: width of one head
     :param max_length: capacity in positions
-    :param device: torch device
-    :param dtype: dtype of the cached keys/values
     """
 
-    def __init__(
-        self,
-        n_layer: int,
-        batch_size: int,
-        n_head: int,
-        head_dim: int,
-        max_length: int,
-        device: torch.device | str,
-        dtype: torch.dtype = torch.float32,
-    ) -> None:
-        shape = (n_layer, batch_size, n_head, max_length, head_dim)
-        self.keys = torch.empty(shape, device=device, dtype=dtype)
-        self.values = torch.empty(shape, device=device, dtype=dtype)
+    def __init__(self, n_layer: int, max_length: int) -> None:
+        self.keys: list[torch.Tensor | None] = [None] * n_layer
+        self.values: list[torch.Tensor | None] = [None] * n_layer
         self.length = 0
         self.max_length = max_length
 
-    @property
-    def batch_size(self) -> int:
-        return self.keys.shape[1]
-
     def append(self, layer: int, k: torch.Tensor, v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Store the new keys/values of ``layer`` after the cached ones; return all keys/values so far."""
-        start, end = self.length, self.length + k.shape[2]
-        if end > self.max_length:
-            raise ValueError(f"KV cache overflow: {end} positions requested, capacity is {self.max_length}")
-        self.keys[layer, :, :, start:end] = k
-        self.values[layer, :, :, start:end] = v
-        return self.keys[layer, :, :, :end], self.values[layer, :, :, :end]
+        if self.length + k.shape[2] > self.max_length:
+            raise ValueError(
+                f"KV cache overflow: {self.length + k.shape[2]} positions requested, capacity is {self.max_length}"
+            )
+        past_k, past_v = self.keys[layer], self.values[layer]
+        if past_k is not None and past_v is not None:
+            k, v = torch.cat([past_k, k], dim=2), torch.cat([past_v, v], dim=2)
+        self.keys[layer], self.values[layer] = k, v
+        return k, v
 
     def advance(self, n_tokens: int) -> None:
         """Mark ``n_tokens`` more positions as filled (called once per forward, after every layer appended)."""
@@ -90,16 +77,39 @@ class KVCache:
     def reorder(self, index: torch.Tensor) -> None:
         """Select (and repeat) sequences along the batch axis, e.g. when a beam search keeps its top candidates.
 
-        The batch size may change (``len(index)`` sequences afterwards); only the filled positions are copied.
+        The batch size may change (``len(index)`` sequences afterwards).
         """
-        n = self.length
-        keys = self.keys.new_empty((self.keys.shape[0], len(index), *self.keys.shape[2:]))
-        values = torch.empty_like(keys)
-        if n:
-            # Gathering straight into the new buffers copies once (index_select then assignment copied twice).
-            torch.index_select(self.keys[:, :, :, :n], 1, index, out=keys[:, :, :, :n])
-            torch.index_select(self.values[:, :, :, :n], 1, index, out=values[:, :, :, :n])
-        self.keys, self.values = keys, values
+        self.keys = [None if k is None else k.index_select(0, index) for k in self.keys]
+        self.values = [None if v is None else v.index_select(0, index) for v in self.values]
+
+
+def _attention(
+    q: torch.Tensor,
+    k: torch.Tensor,
+    v: torch.Tensor,
+    dropout: float,
+    is_causal: bool = False,
+    mask: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """Scaled dot-product attention; ``mask`` is True where attention is allowed.
+
+    On CUDA, and for float32 inference on CPU, this is the fused ``scaled_dot_product_attention``. On CPU the
+    sequences here are short (a few dozen positions at most) and the batch of (sequence, head) pairs is large; there,
+    when training (the fused backward is ~10x slower) or in bfloat16 (the fused kernel is ~2x slower for multi-token
+    queries), three plain batched matmuls are faster, and faster than SDPA's own math backend (extra casts and copies);
+    measured in benchmarks/NOTES.md.
+    """
+    if q.device.type != "cpu" or (not torch.is_grad_enabled() and q.dtype == torch.float32):
+        return F.scaled_dot_product_attention(q, k, v, attn_mask=mask, dropout_p=dropout, is_causal=is_causal)
+    scores = (q @ k.transpose(-2, -1)) * (q.shape[-1] ** -0.5)
+    if is_causal:
+        mask = torch.ones(q.shape[-2], k.shape[-2], dtype=torch.bool, device=q.device).tril(k.shape[-2] - q.shape[-2])
+    if mask is not None:
+        scores = scores.masked_fill(~mask, float("-inf"))
+    weights = scores.softmax(dim=-1)
+    if dropout > 0:
+        weights = F.dropout(weights, dropout)
+    return weights @ v
 
 
 class CausalSelfAttention(nn.Module):
@@ -120,20 +130,15 @@ class CausalSelfAttention(nn.Module):
         if cache is None or cache.length == 0:
             if cache is not None:
                 cache.append(layer, k, v)
-            if torch.is_grad_enabled() and x.device.type == "cpu":
-                # the fused CPU kernel's backward is ~10x slower than plain matmuls on these short sequences (measured)
-                with sdpa_kernel(SDPBackend.MATH):
-                    y = F.scaled_dot_product_attention(q, k, v, dropout_p=dropout, is_causal=True)
-            else:
-                y = F.scaled_dot_product_attention(q, k, v, dropout_p=dropout, is_causal=True)
+            y = _attention(q, k, v, dropout, is_causal=True)
         else:
             past = cache.length
             k, v = cache.append(layer, k, v)
             if time == 1:  # a single new token sees everything: no mask needed
-                y = F.scaled_dot_product_attention(q, k, v, dropout_p=dropout)
+                y = _attention(q, k, v, dropout)
             else:  # new token i sees all cached positions and new tokens <= i
                 mask = torch.ones(time, past + time, dtype=torch.bool, device=x.device).tril(diagonal=past)
-                y = F.scaled_dot_product_attention(q, k, v, attn_mask=mask, dropout_p=dropout)
+                y = _attention(q, k, v, dropout, mask=mask)
         y = y.transpose(1, 2).reshape(batch, time, width)
         return self.resid_dropout(self.proj(y))
 
@@ -171,18 +176,9 @@ class CausalTransformer(nn.Module):
         self.blocks = nn.ModuleList(Block(config) for _ in range(config.n_layer))
         self.ln_f = nn.LayerNorm(config.n_embd)
 
-    def new_cache(self, batch_size: int, max_length: int | None = None, dtype: torch.dtype | None = None) -> KVCache:
-        """An empty cache for ``batch_size`` sequences of up to ``max_length`` (default ``block_size``) positions."""
-        parameter = self.blocks[0].attn.qkv.weight
-        return KVCache(
-            self.config.n_layer,
-            batch_size,
-            self.config.n_head,
-            self.config.n_embd // self.config.n_head,
-            max_length or self.config.block_size,
-            device=parameter.device,
-            dtype=dtype or parameter.dtype,
-        )
+    def new_cache(self, max_length: int | None = None) -> KVCache:
+        """An empty cache for sequences of up to ``max_length`` (default ``block_size``) positions."""
+        return KVCache(self.config.n_layer, max_length or self.config.block_size)
 
     def forward(self, x: torch.Tensor, cache: KVCache | None = None) -> torch.Tensor:
         """Map ``(batch, time, n_embd)`` features causally; with a cache, ``x`` holds only the new positions."""

@@ -184,11 +184,12 @@ class LatentPlanner:
         n_codes = config.horizon // self.vqvae.latent_step
         device = observation.device
         dtype = self.prior.head.weight.dtype if not torch.is_autocast_enabled(device.type) else torch.bfloat16
+        observation = observation.to(dtype)
         log_beta = math.log(config.prob_threshold)
         discount = config.discount
         step_discounts = discount ** torch.arange(self.vqvae.latent_step, device=device, dtype=torch.float32)
 
-        prior_cache = self.prior.new_cache(n_envs, dtype) if config.use_cache else None
+        prior_cache = self.prior.new_cache() if config.use_cache else None
         env_index = torch.arange(n_envs, device=device)
         rows_env = env_index  # env of every row of the prior's batch
         sequences = torch.zeros(n_envs, 0, dtype=torch.long, device=device)  # prior rows' code sequences
@@ -210,7 +211,7 @@ class LatentPlanner:
             cand_env = rows_env[parent]
             if config.use_cache:
                 if decoder_cache is None:
-                    decoder_cache = self.vqvae.new_decoder_cache(len(cand_seq), dtype)
+                    decoder_cache = self.vqvae.new_decoder_cache()
                 else:
                     decoder_cache.reorder(parent)
             new_steps = self._decode_new_steps(observation[cand_env], cand_seq, decoder_cache)

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+import copy
 import time
-from contextlib import nullcontext
 from typing import Any
 
 import numpy as np
@@ -110,6 +110,7 @@ class TAPPolicy(OfflinePolicy):
         self.optimizer = configure_adamw(self.vqvae, lr_schedule(1), weight_decay, betas)
         self.prior_optimizer = configure_adamw(self.prior, lr_schedule(1), weight_decay, betas)
         self._random_generators: torch.Generator | None = None
+        self._bf16_modules: tuple[TrajectoryVQVAE, LatentPrior] | None = None
         self.last_plan: Plan | None = None
         self.last_planning_time = 0.0
 
@@ -144,7 +145,24 @@ class TAPPolicy(OfflinePolicy):
     # -- planning -----------------------------------------------------------------------------------------------------
 
     def make_planner(self) -> LatentPlanner:
-        return LatentPlanner(self.vqvae, self.prior, self.token_mean, self.token_std, self.planner_config)
+        """A planner over the current weights (bfloat16 copies of them under ``mixed_precision``)."""
+        vqvae, prior = self.vqvae, self.prior
+        if self.mixed_precision:
+            # Casting once per weight update, not inside every matmul of every plan as autocast does (measured: the
+            # casts were a fifth of the planning time); training invalidates the copies.
+            if self._bf16_modules is None:
+                self._bf16_modules = tuple(copy.deepcopy(m).to(torch.bfloat16).eval() for m in (self.vqvae, self.prior))
+            vqvae, prior = self._bf16_modules
+        return LatentPlanner(vqvae, prior, self.token_mean, self.token_std, self.planner_config)
+
+    def set_training_mode(self, mode: bool) -> None:
+        if mode:
+            self._bf16_modules = None
+        super().set_training_mode(mode)
+
+    def load_state_dict(self, *args: Any, **kwargs: Any) -> Any:
+        self._bf16_modules = None
+        return super().load_state_dict(*args, **kwargs)
 
     def _generators(self, n: int, deterministic: bool) -> list[torch.Generator]:
         """One generator per observation; under ``deterministic`` all start from ``planning_seed``."""
@@ -162,8 +180,7 @@ class TAPPolicy(OfflinePolicy):
         self.set_training_mode(False)
         start = time.perf_counter()
         normalized = self.normalize_observation(observation.float())
-        context = torch.autocast(self.device.type, dtype=torch.bfloat16) if self.mixed_precision else nullcontext()
-        with torch.inference_mode(), context:
+        with torch.inference_mode():
             plan = self.make_planner().plan(normalized, self._generators(len(observation), deterministic))
         self.last_plan, self.last_planning_time = plan, time.perf_counter() - start
         return plan

@@ -56,8 +56,8 @@ class LatentPrior(nn.Module):
         x = x + self.state_embedding(observation)[:, None, :] + self.pos[:, start : start + x.shape[1]]
         return self.head(self.transformer(x, cache))
 
-    def new_cache(self, batch_size: int, dtype: torch.dtype | None = None) -> KVCache:
-        return self.transformer.new_cache(batch_size, self.max_codes, dtype)
+    def new_cache(self) -> KVCache:
+        return self.transformer.new_cache(self.max_codes)
 
     def loss(self, observation: torch.Tensor, codes: torch.Tensor) -> torch.Tensor:
         """Cross-entropy of the codes (B, n) of the encoder under the prior."""

@@ -172,8 +172,8 @@ class TrajectoryVQVAE(nn.Module):
         observation = out[..., : self.observation_dim] + first_observation[:, None, :]
         return torch.cat([observation, out[..., self.observation_dim :]], dim=-1)
 
-    def new_decoder_cache(self, batch_size: int, dtype: torch.dtype | None = None) -> KVCache:
-        return self.decoder.new_cache(batch_size, self.sequence_length, dtype)
+    def new_decoder_cache(self) -> KVCache:
+        return self.decoder.new_cache(self.sequence_length)
 
     def forward(self, tokens: torch.Tensor) -> VQVAEOutput:
         quantized, indices, commitment, stats = self.quantizer(self.encode(tokens))

@@ -148,9 +148,9 @@ class TrajectoryGPT(nn.Module):
         nn.init.normal_(self.head_weight, mean=0.0, std=0.02)
         self.register_buffer("dimension_offsets", torch.arange(self.transition_dim) * n_bins, persistent=False)
 
-    def new_cache(self, batch_size: int, max_length: int) -> KVCache:
-        """An empty key/value cache for ``batch_size`` sequences of up to ``max_length`` tokens."""
-        return self.transformer.new_cache(batch_size, max_length)
+    def new_cache(self, max_length: int) -> KVCache:
+        """An empty key/value cache for sequences of up to ``max_length`` tokens."""
+        return self.transformer.new_cache(max_length)
 
     def features(self, tokens: torch.Tensor, cache: KVCache | None = None) -> torch.Tensor:
         """Transformer features of ``tokens``.

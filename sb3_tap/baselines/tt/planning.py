@@ -183,7 +183,7 @@ class TokenDecoder:
                 # No cache, or the window moved: positions restart at its start, so cached keys/values are stale.
                 self.window_start = start
                 window = self.tokens[:, start:]
-                self.cache = self.model.new_cache(len(window), self.max_window) if self.use_cache else None
+                self.cache = self.model.new_cache(self.max_window) if self.use_cache else None
                 features = self.model.features(window, self.cache)
             else:
                 features = self.model.features(self.tokens[:, -self._pending :], self.cache)
