@@ -214,6 +214,11 @@ class OfflineAlgorithm(BaseAlgorithm):
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_episodes", "_sampler", "_generator"]
 
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        """The policy and every optimizer it holds, so that training resumes exactly after ``load``."""
+        optimizers = sorted(name for name, value in vars(self.policy).items() if isinstance(value, torch.optim.Optimizer))
+        return ["policy", *(f"policy.{name}" for name in optimizers)], []
+
     def _init_callback(self, callback: MaybeCallback, progress_bar: bool = False) -> BaseCallback:
         callback = super()._init_callback(callback, progress_bar=False)
         if progress_bar:

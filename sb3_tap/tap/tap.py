@@ -146,9 +146,6 @@ class TAP(OfflineAlgorithm):
             {"tokens": windows.tokens, "mask": windows.mask}, self.device, windows.starts, self.sequence_length
         )
 
-    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        return ["policy", "policy.optimizer", "policy.prior_optimizer"], []
-
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_code_sampler", "_plan_actions", "_plan_step"]
 
