@@ -1,0 +1,252 @@
+"""Callbacks for offline training: evaluation with D4RL normalised scores and resumable checkpoints.
+
+Both count in gradient updates (``model.num_timesteps``) rather than in callback calls, so that a run resumed from a
+checkpoint (``learn(..., reset_num_timesteps=False)``) evaluates and saves at the same updates as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import glob
+import os
+import re
+import tempfile
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.vec_env import VecEnv
+
+
+def save_atomically(model: BaseAlgorithm, path: str) -> None:
+    """``model.save(path)`` through a temporary file, so that an interruption never leaves a truncated zip at ``path``.
+
+    :param model: model to save
+    :param path: destination (``.zip``)
+    """
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=folder, suffix=".zip.partial")
+    try:
+        with os.fdopen(handle, "wb") as file:
+            model.save(file)
+        os.replace(temporary, path)
+    finally:
+        if os.path.exists(temporary):
+            os.remove(temporary)
+
+
+def standard_error(values: Sequence[float] | np.ndarray) -> float:
+    """Standard error of the mean (0 for fewer than two values).
+
+    :param values: samples
+    """
+    array = np.asarray(values, dtype=np.float64)
+    return float(array.std(ddof=1) / np.sqrt(len(array))) if len(array) > 1 else 0.0
+
+
+class NormalizedScoreEvalCallback(EvalCallback):
+    """SB3's ``EvalCallback`` that also reports the D4RL normalised score of the evaluation episodes.
+
+    On top of ``EvalCallback`` it
+
+    - logs ``eval/normalized_score`` (mean over episodes, x100) and ``eval/normalized_score_se`` (standard error),
+    - stores the per-episode scores as ``normalized_scores`` in ``evaluations.npz`` (next to ``timesteps``,
+      ``results``, ``ep_lengths``),
+    - evaluates when ``num_timesteps`` is a multiple of ``eval_freq``, and once more at the end of training if the last
+      update was not evaluated (``eval_at_end``),
+    - continues an existing ``evaluations.npz`` when training resumes: entries up to the model's current update are
+      kept (later ones belong to the interrupted part, which is redone) and the best mean reward is restored from them.
+
+    :param eval_env: evaluation env or VecEnv (one predict call per step for all its envs)
+    :param dataset_ids: dataset id(s) whose reference scores normalise the returns (first dataset's)
+    :param ref_scores: ``(ref_min_score, ref_max_score)`` instead of ``dataset_ids``; with neither, no score is logged
+    :param eval_at_end: evaluate at the end of training when the last update was not already evaluated
+    :param resume: continue an existing ``evaluations.npz`` in ``log_path``
+    :param kwargs: ``EvalCallback`` arguments (``n_eval_episodes``, ``eval_freq``, ``log_path``,
+        ``best_model_save_path``, ``deterministic``, ``verbose``, ...)
+    """
+
+    def __init__(
+        self,
+        eval_env: gym.Env | VecEnv,
+        dataset_ids: str | Sequence[str] | None = None,
+        ref_scores: tuple[float, float] | None = None,
+        eval_at_end: bool = True,
+        resume: bool = True,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(eval_env, **kwargs)
+        if ref_scores is None and dataset_ids is not None:
+            from sb3_tap.wrappers import reference_scores
+
+            try:
+                ref_scores = reference_scores(dataset_ids)
+            except ValueError:
+                ref_scores = None  # a dataset without reference scores: returns only
+        self.ref_scores = ref_scores
+        self.eval_at_end = eval_at_end
+        self.resume = resume
+        self.evaluations_scores: list[list[float]] = []
+        self.last_normalized_score: float | None = None
+
+    def normalize(self, returns: Sequence[float]) -> list[float] | None:
+        """Normalised scores of ``returns``, or None without reference scores.
+
+        :param returns: episode returns
+        """
+        if self.ref_scores is None:
+            return None
+        low, high = self.ref_scores
+        return [100.0 * (float(r) - low) / (high - low) for r in returns]
+
+    def _init_callback(self) -> None:
+        super()._init_callback()
+        if self.resume and self.log_path is not None and os.path.isfile(self.log_path + ".npz"):
+            self._load_previous(self.log_path + ".npz")
+
+    def _load_previous(self, path: str) -> None:
+        with np.load(path) as data:
+            keep = np.asarray(data["timesteps"]) <= self.model.num_timesteps
+            self.evaluations_timesteps = [int(t) for t in np.asarray(data["timesteps"])[keep]]
+            self.evaluations_results = [list(map(float, r)) for r in np.asarray(data["results"])[keep]]
+            self.evaluations_length = [list(map(int, n)) for n in np.asarray(data["ep_lengths"])[keep]]
+            if "normalized_scores" in data:
+                self.evaluations_scores = [list(map(float, s)) for s in np.asarray(data["normalized_scores"])[keep]]
+            if "successes" in data and len(data["successes"]) == len(keep):
+                self.evaluations_successes = [list(map(bool, s)) for s in np.asarray(data["successes"])[keep]]
+        if self.evaluations_results:
+            self.best_mean_reward = max(float(np.mean(r)) for r in self.evaluations_results)
+            self.last_mean_reward = float(np.mean(self.evaluations_results[-1]))
+
+    def _on_step(self) -> bool:
+        if self.eval_freq > 0 and self.num_timesteps % self.eval_freq == 0:
+            return self.evaluate()
+        return True
+
+    def _on_training_end(self) -> None:
+        if self.eval_at_end and (not self.evaluations_timesteps or self.evaluations_timesteps[-1] != self.num_timesteps):
+            self.evaluate()
+
+    def evaluate(self) -> bool:
+        """Run the evaluation episodes now, record and log them; returns whether training should continue."""
+        self._is_success_buffer = []
+        if self.verbose >= 1:
+            print(f"Evaluating {self.n_eval_episodes} episodes at update {self.num_timesteps} ...")
+        returns, lengths = evaluate_policy(
+            self.model,
+            self.eval_env,
+            n_eval_episodes=self.n_eval_episodes,
+            render=self.render,
+            deterministic=self.deterministic,
+            return_episode_rewards=True,
+            warn=self.warn,
+            callback=self._log_success_callback,
+        )
+        assert isinstance(returns, list) and isinstance(lengths, list)
+        scores = self.normalize(returns)
+        self.evaluations_timesteps.append(self.num_timesteps)
+        self.evaluations_results.append([float(r) for r in returns])
+        self.evaluations_length.append([int(n) for n in lengths])
+        if scores is not None:
+            self.evaluations_scores.append(scores)
+        if self._is_success_buffer:
+            self.evaluations_successes.append(self._is_success_buffer)
+        if self.log_path is not None:
+            self._save_npz()
+        self._log(returns, lengths, scores)
+        continue_training = True
+        mean_reward = float(np.mean(returns))
+        self.last_mean_reward = mean_reward
+        if mean_reward > self.best_mean_reward:
+            self.best_mean_reward = mean_reward
+            if self.best_model_save_path is not None:
+                save_atomically(self.model, os.path.join(self.best_model_save_path, "best_model.zip"))
+            if self.callback_on_new_best is not None:
+                continue_training = self.callback_on_new_best.on_step()
+        if self.callback is not None:
+            continue_training = continue_training and self._on_event()
+        return continue_training
+
+    def _save_npz(self) -> None:
+        assert self.log_path is not None
+        arrays: dict[str, Any] = {
+            "timesteps": np.asarray(self.evaluations_timesteps, dtype=np.int64),
+            "results": np.asarray(self.evaluations_results, dtype=np.float64),
+            "ep_lengths": np.asarray(self.evaluations_length, dtype=np.int64),
+        }
+        if self.evaluations_scores and len(self.evaluations_scores) == len(self.evaluations_timesteps):
+            arrays["normalized_scores"] = np.asarray(self.evaluations_scores, dtype=np.float64)
+        if self.evaluations_successes and len(self.evaluations_successes) == len(self.evaluations_timesteps):
+            arrays["successes"] = np.asarray(self.evaluations_successes)
+        # Through a temporary file: an interruption while writing must not lose the earlier evaluations.
+        temporary = self.log_path + ".partial.npz"
+        np.savez(temporary, **arrays)
+        os.replace(temporary, self.log_path + ".npz")
+
+    def _log(self, returns: list[float], lengths: list[int], scores: list[float] | None) -> None:
+        mean_reward, mean_length = float(np.mean(returns)), float(np.mean(lengths))
+        self.last_normalized_score = float(np.mean(scores)) if scores is not None else None
+        if self.verbose >= 1:
+            line = f"Eval num_timesteps={self.num_timesteps}, episode_reward={mean_reward:.2f} +/- {np.std(returns):.2f}"
+            if scores is not None:
+                line += f", normalized_score={np.mean(scores):.1f} +/- {standard_error(scores):.1f} (s.e.)"
+            print(line)
+        self.logger.record("eval/mean_reward", mean_reward)
+        self.logger.record("eval/mean_ep_length", mean_length)
+        if scores is not None:
+            self.logger.record("eval/normalized_score", float(np.mean(scores)))
+            self.logger.record("eval/normalized_score_se", standard_error(scores))
+        if self._is_success_buffer:
+            self.logger.record("eval/success_rate", float(np.mean(self._is_success_buffer)))
+        self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
+        self.logger.dump(self.num_timesteps)
+
+
+CHECKPOINT_PATTERN = re.compile(r"_(\d+)_steps\.zip$")
+
+
+def list_checkpoints(folder: str, name_prefix: str = "rl_model") -> list[tuple[int, str]]:
+    """``(update, path)`` of the checkpoints ``<prefix>_<update>_steps.zip`` in ``folder``, oldest first.
+
+    :param folder: checkpoint folder
+    :param name_prefix: file name prefix
+    """
+    found = []
+    for path in glob.glob(os.path.join(glob.escape(folder), f"{name_prefix}_*_steps.zip")):
+        match = CHECKPOINT_PATTERN.search(path)
+        if match:
+            found.append((int(match.group(1)), path))
+    return sorted(found)
+
+
+class ResumableCheckpointCallback(CheckpointCallback):
+    """SB3's ``CheckpointCallback`` saving at multiples of ``save_freq`` updates, atomically, keeping the last few.
+
+    :param save_freq: save when ``num_timesteps`` is a multiple of this
+    :param save_path: folder of the checkpoints (``<name_prefix>_<update>_steps.zip``, rl-zoo's names)
+    :param name_prefix: file name prefix
+    :param keep_last: number of most recent checkpoints kept on disk (0: all)
+    :param verbose: 2 prints every save
+    """
+
+    def __init__(
+        self, save_freq: int, save_path: str, name_prefix: str = "rl_model", keep_last: int = 2, verbose: int = 0
+    ) -> None:
+        super().__init__(save_freq, save_path, name_prefix=name_prefix, verbose=verbose)
+        self.keep_last = keep_last
+
+    def _on_step(self) -> bool:
+        if self.save_freq > 0 and self.num_timesteps % self.save_freq == 0:
+            path = self._checkpoint_path(extension="zip")
+            save_atomically(self.model, path)
+            if self.verbose >= 2:
+                print(f"Saving model checkpoint to {path}")
+            if self.keep_last > 0:
+                for _, old in list_checkpoints(self.save_path, self.name_prefix)[: -self.keep_last]:
+                    os.remove(old)
+        return True
+

@@ -1,0 +1,248 @@
+"""The ``sb3-tap`` command line (also ``python -m sb3_tap.zoo``): train, evaluate, sweep, plot, collect, quickstart.
+
+Bad input (unknown algorithm / dataset / profile, a YAML key the algorithm does not take, a ``-params`` value that does
+not parse, a directory that is not a run, ...) prints one ``sb3-tap: error: ...`` line on stderr and exits with code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from collections.abc import Sequence
+
+from sb3_tap.zoo.errors import ZooError
+
+EPILOG = """examples:
+  sb3-tap train --algo tap --dataset sb3tap/hopper/medium-v0 --profile cpu --seed 0
+  sb3-tap train --algo iql --dataset sb3tap/hopper/medium-v0 sb3tap/hopper/expert-v0 -params expectile:0.8
+  sb3-tap train --resume logs/tap/sb3tap-hopper-medium-v0_1
+  sb3-tap evaluate --path logs/tap/sb3tap-hopper-medium-v0_1 --episodes 10 --n-envs 10
+  sb3-tap sweep zoo_configs/sweeps/cpu_hopper_halfcheetah.yml --jobs 2
+  sb3-tap plot --sweep zoo_configs/sweeps/cpu_hopper_halfcheetah.yml
+  sb3-tap quickstart
+"""
+
+
+def _add_train(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "train",
+        help="train one algorithm on one dataset (or several, concatenated)",
+        description="Train one run into <log-folder>/<algo>/<dataset>_<N>/ (resumable from its checkpoints).",
+    )
+    parser.add_argument("--algo", help="tap, iql, cql, td3bc, bc or tt")
+    parser.add_argument(
+        "--dataset", nargs="+", action="extend", default=[], metavar="ID", help="Minari dataset id(s); several are combined"
+    )
+    parser.add_argument("--profile", help="hyper-parameter profile of the YAML file (e.g. cpu)")
+    parser.add_argument("--seed", type=int, help="seed (default: random, recorded in args.yml)")
+    parser.add_argument("-tb", "--tensorboard-log", help="tensorboard root (default: RUN_DIR/tensorboard)")
+    parser.add_argument("--eval-freq", type=int, help="evaluate every N gradient updates (0: at the end only)")
+    parser.add_argument("--eval-episodes", type=int, help="episodes per evaluation (0: no evaluation)")
+    parser.add_argument("-n", "--n-timesteps", type=int, help="gradient updates (overrides the YAML n_timesteps)")
+    parser.add_argument(
+        "-params", "--hyperparams", nargs="+", action="extend", default=[], metavar="KEY:VALUE",
+        help="override hyper-parameters, e.g. batch_size:64 policy_kwargs:dict(n_layer=2) policy_kwargs.n_embd:64",
+    )  # fmt: skip
+    parser.add_argument("--log-folder", default="logs", help="root of the run directories")
+    parser.add_argument("--run-dir", help="use this run directory (resumed if it holds an unfinished run)")
+    parser.add_argument("--resume", metavar="RUN_DIR", help="resume the run in RUN_DIR from its newest checkpoint")
+    parser.add_argument("--conf-dir", help="folder of the <algo>.yml files (default: zoo_configs)")
+    parser.add_argument("--device", default="auto")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (0: torch's default)")
+    parser.add_argument("--verbose", type=int, default=1)
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.set_defaults(handler=_run_train)
+
+
+def _run_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    from sb3_tap.zoo.train import TrainOptions, train
+
+    options = TrainOptions(
+        algo=args.algo,
+        datasets=list(args.dataset),
+        profile=args.profile,
+        seed=args.seed,
+        tensorboard_log=args.tensorboard_log,
+        eval_freq=args.eval_freq,
+        eval_episodes=args.eval_episodes,
+        n_timesteps=args.n_timesteps,
+        params=list(args.hyperparams),
+        log_folder=args.log_folder,
+        run_dir=args.run_dir,
+        resume=args.resume,
+        config_dir=args.conf_dir,
+        device=args.device,
+        threads=args.threads,
+        verbose=args.verbose,
+        progress_bar=not args.no_progress,
+        command=shlex.join(["sb3-tap", *argv]),
+    )
+    train(options)
+    return 0
+
+
+def _add_evaluate(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "evaluate", help="evaluate a trained run", description="Run episodes with a run's model; writes evaluation.json."
+    )
+    parser.add_argument("--path", required=True, metavar="RUN_DIR", help="run directory")
+    parser.add_argument("--episodes", type=int, help="episodes (default: the run's eval_episodes)")
+    parser.add_argument("--n-envs", type=int, help="envs stepped side by side, one batched predict per step")
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--deterministic", action="store_true", default=None, help="deterministic actions")
+    mode.add_argument("--stochastic", dest="deterministic", action="store_false", help="stochastic actions")
+    parser.add_argument("--model", choices=("auto", "best", "final"), default="auto", help="auto: best if saved, else final")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the env resets")
+    parser.add_argument("--device", default="auto")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (0: torch's default)")
+    parser.add_argument("--no-progress", action="store_true")
+    parser.set_defaults(handler=_run_evaluate)
+
+
+def _run_evaluate(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    from sb3_tap.zoo.evaluate import evaluate, format_report
+
+    report = evaluate(
+        args.path,
+        episodes=args.episodes,
+        n_envs=args.n_envs,
+        deterministic=args.deterministic,
+        which=args.model,
+        seed=args.seed,
+        device=args.device,
+        threads=args.threads,
+        progress_bar=not args.no_progress,
+    )
+    print(format_report(report))
+    return 0
+
+
+def _add_sweep(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "sweep",
+        help="algorithms x datasets x seeds from a YAML file, with a results table",
+        description="Run (or resume) every run of a sweep file, then write results.csv and table.md.",
+    )
+    parser.add_argument("file", help="sweep YAML file (see zoo_configs/sweeps/)")
+    parser.add_argument("--jobs", type=int, default=1, help="runs in parallel (separate processes, one torch thread each)")
+    parser.add_argument("--log-folder", help="override the sweep's log_folder")
+    parser.add_argument("--report-only", action="store_true", help="only rebuild results.csv / table.md from finished runs")
+    parser.add_argument("--dry-run", action="store_true", help="check the file and list the runs without training")
+    parser.add_argument("--conf-dir", help="folder of the <algo>.yml files (default: zoo_configs)")
+    parser.add_argument("--device", default="auto")
+    parser.set_defaults(handler=_run_sweep)
+
+
+def _run_sweep(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    from sb3_tap.zoo.sweep import run_sweep
+
+    failures = run_sweep(
+        args.file,
+        jobs=args.jobs,
+        log_folder=args.log_folder,
+        report_only=args.report_only,
+        dry_run=args.dry_run,
+        config_dir=args.conf_dir,
+        device=args.device,
+    )
+    return 1 if failures else 0
+
+
+def _add_plot(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "plot",
+        help="learning curves and the results bar chart (PNG)",
+        description="Learning curves (normalised score vs gradient updates, mean +- s.e. over seeds) from the "
+        "evaluations.npz of every run under a folder, and a bar chart of its results.csv.",
+    )
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--log-folder", help="folder holding run directories (searched recursively)")
+    source.add_argument("--sweep", help="sweep YAML file (its log_folder)")
+    parser.add_argument("--output", help="folder of the PNG files (default: the log folder)")
+    parser.set_defaults(handler=_run_plot)
+
+
+def _run_plot(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    from sb3_tap.zoo.plots import plot_folder
+
+    for path in plot_folder(log_folder=args.log_folder, sweep_file=args.sweep, output=args.output):
+        print(f"wrote {path}")
+    return 0
+
+
+def _add_collect(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "collect",
+        help="generate D4RL-style datasets with SAC (sb3_tap.data.collect)",
+        add_help=False,
+        description="Forwards its arguments to python -m sb3_tap.data.collect.",
+    )
+    parser.set_defaults(handler=_run_collect)
+
+
+def _run_collect(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    from sb3_tap.data import collect
+
+    collect.main(args.rest)
+    return 0
+
+
+def _add_quickstart(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "quickstart",
+        help="collect a small dataset, train and evaluate TAP on it (minutes on a CPU)",
+        description="Collect InvertedPendulum-v5 datasets with SAC, train TAP (quickstart profile), evaluate it.",
+    )
+    parser.add_argument("--folder", default="logs/quickstart", help="datasets and runs go here")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (0: torch's default)")
+    parser.add_argument("-params", "--hyperparams", nargs="+", action="extend", default=[], metavar="KEY:VALUE")
+    parser.set_defaults(handler=_run_quickstart)
+
+
+def _run_quickstart(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    from sb3_tap.zoo.quickstart import quickstart
+
+    quickstart(args.folder, seed=args.seed, threads=args.threads, params=list(args.hyperparams))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``sb3-tap``."""
+    parser = argparse.ArgumentParser(
+        prog="sb3-tap",
+        description="Offline RL zoo for sb3_tap: TAP, IQL, CQL, TD3+BC, BC (and TT) on Minari datasets.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for add in (_add_train, _add_evaluate, _add_sweep, _add_plot, _add_collect, _add_quickstart):
+        add(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``sb3-tap`` with ``argv`` (default: ``sys.argv[1:]``); returns the exit code (2 for bad input).
+
+    :param argv: command-line arguments
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    if argv and argv[0] == "collect":
+        # collect's own parser reads everything after the subcommand (its --help included).
+        args = argparse.Namespace(handler=_run_collect, rest=argv[1:])
+    else:
+        args = parser.parse_args(argv)
+    try:
+        return int(args.handler(args, argv))
+    except ZooError as error:
+        print(f"sb3-tap: error: {' '.join(str(error).split())}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("sb3-tap: interrupted (resume a train run with: sb3-tap train --resume RUN_DIR)", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

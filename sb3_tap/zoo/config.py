@@ -1,0 +1,413 @@
+"""Hyper-parameter files of the zoo (``zoo_configs/<algo>.yml``): matching, profiles, checks and ``-params`` parsing.
+
+File layout (rl-baselines3-zoo style)::
+
+    default:                      # every dataset
+      n_timesteps: 200000
+      horizon: 15
+    "*/antmaze/*":                # a glob pattern (fnmatch) on dataset ids
+      discount: 0.998
+    sb3tap/hopper/medium-v0:      # an exact dataset id
+      n_timesteps: 100000
+    profiles:                     # named variants, chosen with --profile NAME
+      cpu:
+        extends: null             # optional: another profile applied first
+        default: {n_timesteps: 6000}
+        "*/antmaze/*": {...}
+
+Precedence, lowest first; later sections override earlier ones key by key (nested mappings such as ``policy_kwargs``
+are merged key by key too, so a glob can change ``n_codes`` and keep the default's ``n_layer``):
+
+1. ``default``
+2. glob patterns that match, the less specific first (fewer literal characters; ties: file order)
+3. exact dataset ids
+4. the same three levels inside the chosen profile (its ``extends`` parent first)
+5. ``-params key:value`` from the command line (``policy_kwargs.n_layer:2`` sets one nested key)
+
+A combined dataset (e.g. medium + expert) matches a key when any of its ids does; the ids joined with ``+``
+(``sb3tap/hopper/medium-v0+sb3tap/hopper/expert-v0``) is an exact key more specific than any single id.
+
+Values are constructor arguments of the algorithm (checked against its signature) or zoo keys (:data:`ZOO_KEYS`).
+Floats may be written ``1e-4`` (plain YAML would read a string), ``activation_fn`` as ``relu`` / ``nn.Tanh``,
+and learning rates as ``lin_3e-4`` (linear decay to 0).
+"""
+
+from __future__ import annotations
+
+import ast
+import copy
+import fnmatch
+import inspect
+import os
+import re
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from sb3_tap.zoo.errors import ZooError
+from sb3_tap.zoo.registry import canonical_algo, suggestion
+
+#: Keys the zoo itself reads (everything else goes to the algorithm's constructor).
+ZOO_KEYS: dict[str, str] = {
+    "n_timesteps": "gradient updates of the run",
+    "policy": "policy alias (MlpPolicy)",
+    "eval_freq": "evaluate every this many updates (0: only at the end)",
+    "eval_episodes": "episodes per evaluation",
+    "n_envs": "evaluation envs run side by side (the model predicts for all of them in one batch)",
+    "eval_deterministic": "deterministic actions during evaluations",
+    "env_wrapper": "wrapper(s) of the evaluation env: 'module.Class', {'module.Class': {kwargs}} or a list of them",
+    "checkpoint_freq": "save a resumable checkpoint every this many updates (0: none)",
+    "log_interval": "dump training metrics every this many updates",
+}
+
+#: Zoo keys every resolved configuration has.
+ZOO_DEFAULTS: dict[str, Any] = {
+    "policy": "MlpPolicy",
+    "n_timesteps": 100_000,
+    "eval_freq": 10_000,
+    "eval_episodes": 10,
+    "n_envs": 1,
+    "eval_deterministic": True,
+    "env_wrapper": None,
+    "checkpoint_freq": 10_000,
+    "log_interval": 1_000,
+}
+
+#: Constructor arguments the command line owns: they may not come from a YAML file.
+CLI_OWNED = {"dataset", "env", "seed", "tensorboard_log", "_init_setup_model"}
+
+PROFILES_KEY = "profiles"
+EXTENDS_KEY = "extends"
+DEFAULT_KEY = "default"
+
+
+def default_config_dir() -> Path:
+    """The folder of the algorithms' YAML files: ``$SB3_TAP_ZOO_CONFIGS`` or the repository's ``zoo_configs``."""
+    env = os.environ.get("SB3_TAP_ZOO_CONFIGS")
+    return Path(env) if env else Path(__file__).resolve().parents[2] / "zoo_configs"
+
+
+class _Loader(yaml.SafeLoader):
+    """A safe YAML loader that reads ``1e-4`` as a float (YAML 1.1 wants ``1.0e-4``)."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(
+        r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+        |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+        |\.[0-9_]+(?:[eE][-+][0-9]+)?
+        |[-+]?\.(?:inf|Inf|INF)
+        |\.(?:nan|NaN|NAN))$""",
+        re.X,
+    ),
+    list("-+0123456789."),
+)
+
+
+def load_yaml(path: str | Path) -> Any:
+    """Read a YAML file with the zoo's loader.
+
+    :param path: file path
+    :raises ZooError: when the file is missing or is not valid YAML
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ZooError(f"file not found: {path}")
+    try:
+        with open(path) as handle:
+            return yaml.load(handle, Loader=_Loader)
+    except yaml.YAMLError as error:
+        raise ZooError(f"{path} is not valid YAML: {' '.join(str(error).split())}") from error
+
+
+def dump_yaml(data: Any, path: str | Path) -> None:
+    """Write ``data`` as block-style YAML (keys in insertion order).
+
+    :param data: plain data (dicts, lists, numbers, strings)
+    :param path: file path
+    """
+    with open(path, "w") as handle:
+        yaml.safe_dump(data, handle, sort_keys=False, default_flow_style=False)
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# Matching and merging
+
+
+def deep_merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
+    """``base`` updated by ``update``, nested mappings merged key by key (neither input is modified).
+
+    :param base: lower-precedence values
+    :param update: higher-precedence values
+    """
+    merged = copy.deepcopy(base)
+    for key, value in update.items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = deep_merge(merged[key], value)
+        else:
+            merged[key] = copy.deepcopy(value)
+    return merged
+
+
+def _is_glob(key: str) -> bool:
+    return any(char in key for char in "*?[")
+
+
+def matching_sections(sections: dict[str, Any], dataset_ids: Sequence[str]) -> list[str]:
+    """The keys of ``sections`` that apply to ``dataset_ids``, lowest precedence first (see the module docstring).
+
+    :param sections: a YAML mapping of default / glob / exact keys (``profiles`` is ignored)
+    :param dataset_ids: the run's dataset ids
+    """
+    combined = "+".join(dataset_ids)
+    targets = [*dataset_ids, combined] if len(dataset_ids) > 1 else list(dataset_ids)
+    ranked: list[tuple[tuple[int, int, int], str]] = []
+    for position, key in enumerate(sections):
+        if key in (PROFILES_KEY, EXTENDS_KEY):
+            continue
+        if key == DEFAULT_KEY:
+            ranked.append(((0, 0, position), key))
+        elif key == combined:
+            ranked.append(((3, 0, position), key))
+        elif key in dataset_ids:
+            # The first id is the primary one: its exact section comes last, so it wins over the other ids'.
+            ranked.append(((2, len(dataset_ids) - list(dataset_ids).index(key), position), key))
+        elif _is_glob(key) and any(fnmatch.fnmatchcase(target, key) for target in targets):
+            literal = len(re.sub(r"\[[^\]]*\]|[*?]", "", key))
+            ranked.append(((1, literal, position), key))
+    return [key for _, key in sorted(ranked)]
+
+
+def _check_mapping(value: Any, where: str) -> dict[str, Any]:
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise ZooError(f"{where} must be a mapping of hyper-parameters, got {type(value).__name__}")
+    return value
+
+
+def _profile_chain(profiles: dict[str, Any], name: str, path: Path) -> list[dict[str, Any]]:
+    """The sections of profile ``name``, its ``extends`` ancestors first."""
+    chain: list[dict[str, Any]] = []
+    seen: list[str] = []
+    current: str | None = name
+    while current is not None:
+        if current not in profiles:
+            known = ", ".join(profiles) or "none"
+            raise ZooError(f"unknown profile {current!r} in {path}{suggestion(current, list(profiles))}; known: {known}")
+        if current in seen:
+            raise ZooError(f"profile {current!r} of {path} extends itself ({' -> '.join([*seen, current])})")
+        seen.append(current)
+        profile = _check_mapping(profiles[current], f"profile {current!r} of {path}")
+        chain.insert(0, profile)
+        current = profile.get(EXTENDS_KEY)
+    return chain
+
+
+def resolve_hyperparams(
+    algo: str,
+    dataset_ids: Sequence[str],
+    profile: str | None = None,
+    overrides: dict[str, Any] | None = None,
+    config_dir: str | Path | None = None,
+) -> tuple[dict[str, Any], list[str]]:
+    """Merge the algorithm's YAML sections that apply to ``dataset_ids`` (see the module docstring for the order).
+
+    :param algo: registry name of the algorithm (its file is ``<config_dir>/<algo>.yml``)
+    :param dataset_ids: the run's dataset ids
+    :param profile: profile name, or None for the base configuration
+    :param overrides: ``-params`` values, applied last
+    :param config_dir: folder of the YAML files (default: :func:`default_config_dir`)
+    :return: the merged hyper-parameters (zoo defaults filled in) and the sections used, as ``file:key`` strings
+    """
+    algo = canonical_algo(algo)
+    path = Path(config_dir or default_config_dir()) / f"{algo}.yml"
+    content = _check_mapping(load_yaml(path), str(path))
+    layers: list[tuple[str, dict[str, Any]]] = []
+    for key in matching_sections(content, dataset_ids):
+        layers.append((f"{path.name}:{key}", _check_mapping(content[key], f"{path}: {key!r}")))
+    if profile:
+        profiles = _check_mapping(content.get(PROFILES_KEY), f"{path}: {PROFILES_KEY!r}")
+        for sections in _profile_chain(profiles, profile, path):
+            for key in matching_sections(sections, dataset_ids):
+                layers.append((f"{path.name}:{PROFILES_KEY}.{profile}.{key}", _check_mapping(sections[key], key)))
+    if overrides:
+        layers.append(("-params", overrides))
+    merged = dict(ZOO_DEFAULTS)
+    for _, layer in layers:
+        merged = deep_merge(merged, layer)
+    return merged, [name for name, _ in layers]
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# Checks against the algorithm
+
+
+def constructor_parameters(cls: type) -> dict[str, inspect.Parameter]:
+    """The keyword parameters ``cls(...)`` accepts, following ``**kwargs`` up the class hierarchy.
+
+    :param cls: a class whose ``__init__`` may forward ``**kwargs`` to its base class
+    """
+    parameters: dict[str, inspect.Parameter] = {}
+    for klass in cls.__mro__:
+        init = klass.__dict__.get("__init__")
+        if init is None:
+            continue
+        signature = inspect.signature(init)
+        forwards = False
+        for name, parameter in signature.parameters.items():
+            if parameter.kind is inspect.Parameter.VAR_KEYWORD:
+                forwards = True
+            elif name != "self" and parameter.kind is not inspect.Parameter.VAR_POSITIONAL:
+                parameters.setdefault(name, parameter)
+        if not forwards:
+            break
+    return parameters
+
+
+def check_hyperparams(algo_cls: type, hyperparams: dict[str, Any], sources: Sequence[str] = ()) -> None:
+    """Reject keys the algorithm (or its policy, for ``policy_kwargs``) does not take, naming them.
+
+    :param algo_cls: the algorithm class
+    :param hyperparams: merged hyper-parameters
+    :param sources: where they came from (for the message)
+    :raises ZooError: on the first unknown key, with a close match when there is one
+    """
+    where = f" (from {', '.join(sources)})" if sources else ""
+    accepted = set(constructor_parameters(algo_cls)) - CLI_OWNED
+    for key in hyperparams:
+        if key in CLI_OWNED:
+            raise ZooError(f"{key!r} cannot be set in a hyper-parameter file{where}: use the command line option")
+        if key not in accepted and key not in ZOO_KEYS:
+            known = sorted(accepted | set(ZOO_KEYS))
+            raise ZooError(f"{algo_cls.__name__} does not take {key!r}{suggestion(key, known)}{where}")
+    policy_kwargs = hyperparams.get("policy_kwargs") or {}
+    if not isinstance(policy_kwargs, dict):
+        raise ZooError(f"policy_kwargs must be a mapping, got {policy_kwargs!r}{where}")
+    policy = hyperparams.get("policy", "MlpPolicy")
+    aliases = getattr(algo_cls, "policy_aliases", {})
+    if policy not in aliases:
+        raise ZooError(f"{algo_cls.__name__} has no policy {policy!r}{suggestion(str(policy), list(aliases))}{where}")
+    policy_params = set(constructor_parameters(aliases[policy])) - {"observation_space", "action_space", "lr_schedule"}
+    for key in policy_kwargs:
+        if key not in policy_params:
+            raise ZooError(
+                f"{aliases[policy].__name__} does not take policy_kwargs key {key!r}"
+                f"{suggestion(key, sorted(policy_params))}{where}"
+            )
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# From YAML values to constructor arguments
+
+
+def _activation(name: str) -> Any:
+    from torch import nn
+
+    short = name.split(".")[-1]
+    by_lower = {cls_name.lower(): cls_name for cls_name in dir(nn) if isinstance(getattr(nn, cls_name), type)}
+    cls_name = by_lower.get(short.lower())
+    if cls_name is None:
+        raise ZooError(f"unknown activation_fn {name!r}{suggestion(short, ['ReLU', 'Tanh', 'ELU', 'GELU', 'LeakyReLU'])}")
+    return getattr(nn, cls_name)
+
+
+def _linear_schedule(initial: float) -> Any:
+    def schedule(progress_remaining: float) -> float:
+        return progress_remaining * initial
+
+    return schedule
+
+
+def constructor_kwargs(hyperparams: dict[str, Any]) -> dict[str, Any]:
+    """The algorithm's keyword arguments from resolved hyper-parameters (zoo keys removed, strings converted).
+
+    :param hyperparams: resolved (and checked) hyper-parameters
+    """
+    kwargs = {key: copy.deepcopy(value) for key, value in hyperparams.items() if key not in ZOO_KEYS}
+    policy_kwargs = kwargs.get("policy_kwargs")
+    if isinstance(policy_kwargs, dict) and isinstance(policy_kwargs.get("activation_fn"), str):
+        policy_kwargs["activation_fn"] = _activation(policy_kwargs["activation_fn"])
+    for key in ("learning_rate", "actor_learning_rate"):
+        value = kwargs.get(key)
+        if isinstance(value, str) and value.startswith("lin_"):
+            try:
+                kwargs[key] = _linear_schedule(float(value[4:]))
+            except ValueError as error:
+                raise ZooError(f"{key}: {value!r} is not lin_<number>") from error
+    return kwargs
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# -params key:value
+
+
+def _literal(node: ast.AST) -> Any:
+    """Evaluate a literal expression, also accepting ``dict(a=1)`` (rl-zoo's spelling) and ``nn.ReLU`` (kept as text)."""
+    if isinstance(node, ast.Constant):
+        return node.value
+    if isinstance(node, (ast.List, ast.Tuple)):
+        values = [_literal(element) for element in node.elts]
+        return values if isinstance(node, ast.List) else tuple(values)
+    if isinstance(node, ast.Dict):
+        if any(key is None for key in node.keys):
+            raise ValueError("** in a dict literal")
+        return {_literal(key): _literal(value) for key, value in zip(node.keys, node.values, strict=True)}  # type: ignore[arg-type]
+    if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
+        operand = _literal(node.operand)
+        if not isinstance(operand, (int, float)):
+            raise ValueError("sign of a non-number")
+        return -operand if isinstance(node.op, ast.USub) else operand
+    if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "dict" and not node.args:
+        if any(keyword.arg is None for keyword in node.keywords):
+            raise ValueError("** in dict()")
+        return {keyword.arg: _literal(keyword.value) for keyword in node.keywords}
+    if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name):
+        return f"{node.value.id}.{node.attr}"
+    raise ValueError(f"not a literal: {ast.dump(node)[:40]}")
+
+
+def parse_value(text: str) -> Any:
+    """Parse one ``-params`` value: a Python literal, ``dict(...)``, or a YAML scalar / flow collection.
+
+    :param text: the value as typed
+    :raises ValueError: when it does not parse
+    """
+    try:
+        return _literal(ast.parse(text.strip(), mode="eval").body)
+    except (SyntaxError, ValueError):
+        pass
+    try:
+        value = yaml.load(text, Loader=_Loader)
+    except yaml.YAMLError as error:
+        raise ValueError(" ".join(str(error).split())) from error
+    if isinstance(value, str) and any(char in value for char in "()[]{}"):
+        raise ValueError("unbalanced or invalid brackets")
+    return value
+
+
+def parse_params(items: Sequence[str] | None) -> dict[str, Any]:
+    """``-params`` items ``key:value`` as a (nested, for dotted keys) mapping.
+
+    :param items: e.g. ``["batch_size:32", "policy_kwargs:dict(n_layer=1)", "policy_kwargs.n_embd:32"]``
+    :raises ZooError: for an item without ``key:`` or a value that does not parse
+    """
+    params: dict[str, Any] = {}
+    for item in items or ():
+        key, sep, text = item.partition(":")
+        key = key.strip()
+        if not sep or not key or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*", key):
+            raise ZooError(f"-params item {item!r} is not key:value")
+        try:
+            value = parse_value(text)
+        except ValueError as error:
+            raise ZooError(f"-params {key}: value {text!r} does not parse ({error})") from error
+        *parents, leaf = key.split(".")
+        update: dict[str, Any] = {leaf: value}
+        for parent in reversed(parents):
+            update = {parent: update}
+        params = deep_merge(params, update)
+    return params

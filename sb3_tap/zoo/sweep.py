@@ -1,0 +1,367 @@
+"""``sb3-tap sweep FILE.yml``: algorithms x datasets x seeds, resumable, with ``results.csv`` and a Table-1 markdown table.
+
+Sweep file::
+
+    name: cpu_hopper_halfcheetah          # title of the table
+    log_folder: logs/sweeps/cpu_hopper    # run directories: <log_folder>/<algo>/<dataset-slug>_seed<seed>
+    profile: cpu                          # hyper-parameter profile of every run (optional)
+    seeds: [0]                            # default seeds
+    params: {eval_episodes: 10}           # hyper-parameter overrides of every run (optional)
+    datasets:                             # table rows, in order
+      - sb3tap/hopper/medium-v0
+      - [sb3tap/hopper/medium-v0, sb3tap/hopper/expert-v0]     # combined: Medium-Expert
+      - {ids: [sb3tap/hopper/expert-v0], label: Expert, environment: Hopper}   # explicit labels
+    algos:                                # table columns, in order
+      bc: {}
+      tap: {seeds: [0, 1], params: {beam_width: 16}, profile: cpu}
+
+Everything is checked before the first run starts (algorithms, datasets, every run's hyper-parameters). Runs whose
+``result.json`` exists are skipped; unfinished ones resume from their checkpoints (see :mod:`sb3_tap.zoo.train`), so an
+interrupted sweep is continued by running the same command again. ``results.csv`` and ``table.md`` are rebuilt from the
+run directories after every finished run, so no result is lost to an interruption. With ``--jobs N`` the runs execute
+in N separate processes (one torch thread each, output in ``<log_folder>/logs/``).
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import threading
+import traceback
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from sb3_tap.zoo.config import check_hyperparams, load_yaml, resolve_hyperparams
+from sb3_tap.zoo.errors import ZooError
+from sb3_tap.zoo.registry import canonical_algo, get_algo_class, suggestion
+from sb3_tap.zoo.runs import RunDir, dataset_slug
+from sb3_tap.zoo.tables import ResultRow, dataset_labels, markdown_table, write_csv
+
+SWEEP_KEYS = {"name", "log_folder", "profile", "seeds", "params", "datasets", "algos"}
+ALGO_KEYS = {"seeds", "params", "profile"}
+
+
+@dataclass
+class SweepDataset:
+    """One table row: dataset ids and labels."""
+
+    ids: list[str]
+    label: str
+    environment: str
+
+
+@dataclass
+class SweepRun:
+    """One run of a sweep."""
+
+    algo: str
+    dataset: SweepDataset
+    seed: int
+    profile: str | None
+    params: dict[str, Any]
+    run_dir: Path
+
+    @property
+    def title(self) -> str:
+        return f"{self.algo} on {'+'.join(self.dataset.ids)} (seed {self.seed})"
+
+
+@dataclass
+class Sweep:
+    """A parsed sweep file."""
+
+    name: str
+    log_folder: Path
+    datasets: list[SweepDataset]
+    algos: list[str]
+    runs: list[SweepRun] = field(default_factory=list)
+
+    @property
+    def results_csv(self) -> Path:
+        return self.log_folder / "results.csv"
+
+    @property
+    def table_md(self) -> Path:
+        return self.log_folder / "table.md"
+
+
+def _unknown_keys(data: dict[str, Any], allowed: set[str], where: str) -> None:
+    for key in data:
+        if key not in allowed:
+            hint = suggestion(str(key), sorted(allowed))
+            raise ZooError(f"unknown key {key!r} in {where}{hint}; allowed: {', '.join(sorted(allowed))}")
+
+
+def _seeds(value: Any, where: str) -> list[int]:
+    seeds = value if isinstance(value, list) else [value]
+    if not seeds or not all(isinstance(seed, int) and not isinstance(seed, bool) for seed in seeds):
+        raise ZooError(f"seeds of {where} must be an integer or a list of integers, got {value!r}")
+    return seeds
+
+
+def _dataset(entry: Any, where: str) -> SweepDataset:
+    if isinstance(entry, str):
+        ids = [entry]
+        labels = dataset_labels(ids)
+    elif isinstance(entry, list) and entry and all(isinstance(item, str) for item in entry):
+        ids = list(entry)
+        labels = dataset_labels(ids)
+    elif isinstance(entry, dict) and "ids" in entry:
+        _unknown_keys(entry, {"ids", "label", "environment"}, where)
+        ids = [entry["ids"]] if isinstance(entry["ids"], str) else list(entry["ids"])
+        default = dataset_labels(ids)
+        labels = (str(entry.get("label", default[0])), str(entry.get("environment", default[1])))
+    else:
+        raise ZooError(f"{where}: a dataset entry is an id, a list of ids or {{ids: [...], label: ...}}, got {entry!r}")
+    return SweepDataset(ids, *labels)
+
+
+def flatten_params(params: dict[str, Any], prefix: str = "") -> list[str]:
+    """``-params`` items for a mapping of overrides (nested mappings become dotted keys, so they merge).
+
+    :param params: overrides
+    :param prefix: dotted prefix of nested keys
+    """
+    items = []
+    for key, value in params.items():
+        if isinstance(value, dict) and value:
+            items.extend(flatten_params(value, f"{prefix}{key}."))
+        else:
+            items.append(f"{prefix}{key}:{value!r}")
+    return items
+
+
+def load_sweep(path: str | Path, log_folder: str | None = None) -> Sweep:
+    """Parse and check a sweep file (not the runs' hyper-parameters: see :func:`check_sweep`).
+
+    :param path: the sweep YAML file
+    :param log_folder: override of its ``log_folder``
+    :raises ZooError: for a malformed file
+    """
+    path = Path(path)
+    data = load_yaml(path)
+    if not isinstance(data, dict):
+        raise ZooError(f"{path} must be a mapping with datasets and algos")
+    _unknown_keys(data, SWEEP_KEYS, str(path))
+    for key in ("datasets", "algos"):
+        if not data.get(key):
+            raise ZooError(f"{path} has no {key}")
+    name = str(data.get("name", path.stem))
+    folder = Path(log_folder or data.get("log_folder") or Path("logs") / "sweeps" / name)
+    default_seeds = _seeds(data.get("seeds", [0]), str(path))
+    params = data.get("params") or {}
+    if not isinstance(params, dict):
+        raise ZooError(f"params of {path} must be a mapping")
+    if not isinstance(data["datasets"], list):
+        raise ZooError(f"datasets of {path} must be a list")
+    datasets = [_dataset(entry, f"datasets of {path}") for entry in data["datasets"]]
+    algos_field = data["algos"]
+    algo_specs = {name: {} for name in algos_field} if isinstance(algos_field, list) else dict(algos_field)
+    sweep = Sweep(name, folder, datasets, [])
+    for raw_name, spec in algo_specs.items():
+        algo = canonical_algo(str(raw_name))
+        spec = spec or {}
+        if not isinstance(spec, dict):
+            raise ZooError(f"algos.{raw_name} of {path} must be a mapping (seeds, params, profile)")
+        _unknown_keys(spec, ALGO_KEYS, f"algos.{raw_name} of {path}")
+        sweep.algos.append(algo)
+        algo_params = {**params, **(spec.get("params") or {})}
+        seeds = _seeds(spec["seeds"], f"algos.{raw_name}") if "seeds" in spec else default_seeds
+        profile = spec.get("profile", data.get("profile"))
+        for dataset in datasets:
+            for seed in seeds:
+                run_dir = folder / algo / f"{dataset_slug(dataset.ids)}_seed{seed}"
+                sweep.runs.append(SweepRun(algo, dataset, seed, profile, algo_params, run_dir))
+    return sweep
+
+
+def check_sweep(sweep: Sweep, config_dir: str | None = None) -> None:
+    """Check every run's datasets and hyper-parameters before anything trains.
+
+    :param sweep: the parsed sweep
+    :param config_dir: folder of the algorithms' YAML files
+    :raises ZooError: naming the first bad run
+    """
+    from sb3_tap.zoo.config import parse_params
+    from sb3_tap.zoo.train import check_datasets
+
+    checked: set[tuple[str, str, str | None, str]] = set()
+    for dataset in sweep.datasets:
+        check_datasets(dataset.ids)
+    for run in sweep.runs:
+        key = (run.algo, "+".join(run.dataset.ids), run.profile, repr(run.params))
+        if key in checked:
+            continue
+        checked.add(key)
+        overrides = parse_params(flatten_params(run.params))
+        hyperparams, sources = resolve_hyperparams(run.algo, run.dataset.ids, run.profile, overrides, config_dir)
+        try:
+            check_hyperparams(get_algo_class(run.algo), hyperparams, sources)
+        except ZooError as error:
+            raise ZooError(f"sweep run {run.title}: {error}") from error
+
+
+def collect_rows(sweep: Sweep) -> list[ResultRow]:
+    """Rows of the sweep's finished runs (read from their ``result.json``).
+
+    :param sweep: the parsed sweep
+    """
+    rows = []
+    for run in sweep.runs:
+        result = RunDir(run.run_dir).result()
+        if result is not None:
+            rows.append(ResultRow.from_result(result, str(run.run_dir), (run.dataset.label, run.dataset.environment)))
+    return rows
+
+
+def write_report(sweep: Sweep) -> str:
+    """Rebuild ``results.csv`` and ``table.md`` from the finished runs; returns the table.
+
+    :param sweep: the parsed sweep
+    """
+    rows = collect_rows(sweep)
+    sweep.log_folder.mkdir(parents=True, exist_ok=True)
+    write_csv(rows, sweep.results_csv)
+    table = markdown_table(
+        rows, [(d.label, d.environment) for d in sweep.datasets], sweep.algos, title=f"{sweep.name}"
+    )
+    finished = f"{len(rows)} of {len(sweep.runs)} runs finished.\n"
+    temporary = sweep.table_md.with_suffix(".md.partial")
+    temporary.write_text(table + "\n" + finished)
+    temporary.replace(sweep.table_md)
+    return table
+
+
+def _train_options(run: SweepRun, config_dir: str | None, device: str, progress_bar: bool) -> Any:
+    from sb3_tap.zoo.train import TrainOptions
+
+    return TrainOptions(
+        algo=run.algo,
+        datasets=run.dataset.ids,
+        profile=run.profile,
+        seed=run.seed,
+        params=flatten_params(run.params),
+        run_dir=str(run.run_dir),
+        config_dir=config_dir,
+        device=device,
+        threads=1,
+        verbose=1,
+        progress_bar=progress_bar,
+    )
+
+
+def _command(run: SweepRun, config_dir: str | None, device: str) -> list[str]:
+    command = [sys.executable, "-m", "sb3_tap.zoo", "train", "--algo", run.algo, "--dataset", *run.dataset.ids]
+    command += ["--seed", str(run.seed), "--run-dir", str(run.run_dir), "--threads", "1", "--device", device, "--no-progress"]
+    if run.profile:
+        command += ["--profile", run.profile]
+    if config_dir:
+        command += ["--conf-dir", config_dir]
+    params = flatten_params(run.params)
+    if params:
+        command += ["-params", *params]
+    return command
+
+
+def _run_in_process(sweep: Sweep, pending: list[SweepRun], config_dir: str | None, device: str) -> list[str]:
+    from sb3_tap.zoo.train import train
+
+    failures = []
+    for index, run in enumerate(pending, 1):
+        print(f"[sweep {sweep.name}] run {index}/{len(pending)}: {run.title}", flush=True)
+        try:
+            train(_train_options(run, config_dir, device, progress_bar=True))
+        except Exception as error:  # one failed run must not stop the sweep; it is reported at the end
+            traceback.print_exc()
+            failures.append(f"{run.title}: {' '.join(str(error).split())}")
+        write_report(sweep)
+    return failures
+
+
+def _run_parallel(sweep: Sweep, pending: list[SweepRun], jobs: int, config_dir: str | None, device: str) -> list[str]:
+    from tqdm.auto import tqdm
+
+    logs = sweep.log_folder / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    lock = threading.Lock()
+    failures: list[str] = []
+
+    def execute(run: SweepRun) -> tuple[SweepRun, int, Path]:
+        log_file = logs / f"{run.algo}_{run.run_dir.name}.log"
+        with open(log_file, "a") as handle:
+            process = subprocess.run(_command(run, config_dir, device), stdout=handle, stderr=subprocess.STDOUT, env=env)
+        return run, process.returncode, log_file
+
+    with ThreadPoolExecutor(max_workers=jobs) as pool, tqdm(total=len(pending), desc=f"sweep {sweep.name}", unit="run") as bar:
+        futures = [pool.submit(execute, run) for run in pending]
+        for future in as_completed(futures):
+            run, code, log_file = future.result()
+            with lock:
+                if code != 0:
+                    failures.append(f"{run.title}: exit code {code} (see {log_file})")
+                write_report(sweep)
+            bar.update(1)
+            bar.set_postfix_str(run.title)
+    return failures
+
+
+def run_sweep(
+    path: str | Path,
+    jobs: int = 1,
+    log_folder: str | None = None,
+    report_only: bool = False,
+    dry_run: bool = False,
+    config_dir: str | None = None,
+    device: str = "auto",
+) -> list[str]:
+    """Run (or resume) a sweep and write its report; returns the failed runs (an empty list when all finished).
+
+    :param path: sweep YAML file
+    :param jobs: runs in parallel (separate processes when > 1)
+    :param log_folder: override of the file's ``log_folder``
+    :param report_only: only rebuild ``results.csv`` and ``table.md``
+    :param dry_run: check everything and list the runs, train nothing
+    :param config_dir: folder of the algorithms' YAML files
+    :param device: torch device of the runs
+    """
+    if jobs < 1:
+        raise ZooError(f"--jobs must be >= 1, got {jobs}")
+    sweep = load_sweep(path, log_folder)
+    if not report_only:
+        check_sweep(sweep, config_dir)
+    pending = [run for run in sweep.runs if not RunDir(run.run_dir).is_complete()]
+    if dry_run or report_only:
+        for run in sweep.runs:
+            state = "pending" if run in pending else "done"
+            print(f"{state:8s} {run.title} -> {run.run_dir}")
+        if dry_run:
+            return []
+    print(f"sweep {sweep.name}: {len(sweep.runs)} runs, {len(sweep.runs) - len(pending)} already finished")
+    failures: list[str] = []
+    if pending and not report_only:
+        if jobs == 1:
+            failures = _run_in_process(sweep, pending, config_dir, device)
+        else:
+            failures = _run_parallel(sweep, pending, jobs, config_dir, device)
+    table = write_report(sweep)
+    print(table)
+    print(f"wrote {sweep.results_csv} and {sweep.table_md}")
+    for failure in failures:
+        print(f"FAILED: {failure}", file=sys.stderr)
+    return failures
+
+
+def sweep_log_folder(path: str | Path) -> Path:
+    """The log folder a sweep file writes to.
+
+    :param path: sweep YAML file
+    """
+    return load_sweep(path).log_folder
+
+
+__all__: Sequence[str] = ["Sweep", "SweepRun", "check_sweep", "load_sweep", "run_sweep", "write_report"]

@@ -1,0 +1,246 @@
+"""Results of finished runs: ``results.csv`` (one row per run) and a markdown table in the layout of TAP's Table 1.
+
+The table has one row per dataset (``Dataset`` and ``Environment`` columns, e.g. ``Medium-Expert | Hopper``), one column
+per algorithm, cells ``mean ± s.e.`` over seeds of the final evaluation's D4RL normalised score (just the mean for a
+single seed), the best mean of each row in bold, and a ``Mean`` row over datasets.
+"""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sb3_tap.zoo.registry import display_name
+
+#: Environment names as the paper writes them (others are capitalised).
+ENV_NAMES = {
+    "halfcheetah": "HalfCheetah",
+    "hopper": "Hopper",
+    "walker2d": "Walker2d",
+    "ant": "Ant",
+    "antmaze": "AntMaze",
+    "invertedpendulum": "InvertedPendulum",
+    "pen": "Pen",
+    "door": "Door",
+    "hammer": "Hammer",
+    "relocate": "Relocate",
+}
+
+CSV_FIELDS = [
+    "algo",
+    "dataset",
+    "environment",
+    "dataset_ids",
+    "seed",
+    "n_timesteps",
+    "normalized_score",
+    "normalized_score_se",
+    "mean_return",
+    "return_se",
+    "episodes",
+    "session_wall_s",
+    "run_dir",
+]
+
+
+def dataset_labels(dataset_ids: Sequence[str]) -> tuple[str, str]:
+    """``(dataset, environment)`` labels of one or several ids: ``[.../hopper/medium-v0, .../hopper/expert-v0]`` ->
+    ``("Medium-Expert", "Hopper")``.
+
+    :param dataset_ids: Minari dataset ids (``namespace/env/name-vN``)
+    """
+    names, envs = [], []
+    for dataset_id in dataset_ids:
+        parts = dataset_id.split("/")
+        name = parts[-1].rsplit("-v", 1)[0] if "-v" in parts[-1] else parts[-1]
+        names.append("-".join(word.capitalize() for word in name.split("-")))
+        env = parts[-2] if len(parts) >= 2 else ""
+        envs.append(ENV_NAMES.get(env.lower(), env.capitalize()))
+    environment = "+".join(dict.fromkeys(envs))
+    return "-".join(names), environment
+
+
+@dataclass
+class ResultRow:
+    """One finished run.
+
+    :param algo: registry name
+    :param dataset: dataset label (``Medium-Expert``)
+    :param environment: environment label (``Hopper``)
+    :param dataset_ids: the ids, ``+``-joined
+    :param seed: seed
+    :param n_timesteps: gradient updates
+    :param normalized_score: final evaluation's mean normalised score (None without reference scores)
+    :param normalized_score_se: its standard error over episodes
+    :param mean_return: final evaluation's mean return
+    :param return_se: its standard error over episodes
+    :param episodes: evaluation episodes
+    :param session_wall_s: training wall time of the last session
+    :param run_dir: run directory
+    """
+
+    algo: str
+    dataset: str
+    environment: str
+    dataset_ids: str
+    seed: int
+    n_timesteps: int
+    normalized_score: float | None
+    normalized_score_se: float | None
+    mean_return: float | None
+    return_se: float | None
+    episodes: int
+    session_wall_s: float
+    run_dir: str
+
+    @classmethod
+    def from_result(cls, result: dict[str, Any], run_dir: str, labels: tuple[str, str] | None = None) -> ResultRow:
+        """A row from a run's ``result.json``.
+
+        :param result: the parsed ``result.json``
+        :param run_dir: the run directory
+        :param labels: ``(dataset, environment)`` labels (default: from the ids)
+        """
+        final = result.get("final", {})
+        dataset, environment = labels or dataset_labels(result["datasets"])
+        return cls(
+            algo=result["algo"],
+            dataset=dataset,
+            environment=environment,
+            dataset_ids="+".join(result["datasets"]),
+            seed=int(result["seed"]),
+            n_timesteps=int(result["n_timesteps"]),
+            normalized_score=final.get("normalized_score"),
+            normalized_score_se=final.get("normalized_score_se"),
+            mean_return=final.get("mean_return"),
+            return_se=final.get("return_se"),
+            episodes=int(final.get("episodes", 0)),
+            session_wall_s=float(result.get("session_wall_s", 0.0)),
+            run_dir=run_dir,
+        )
+
+
+def write_csv(rows: Sequence[ResultRow], path: str | Path) -> None:
+    """Write ``results.csv`` (through a temporary file, so an interruption never truncates it).
+
+    :param rows: the finished runs
+    :param path: destination
+    """
+    path = Path(path)
+    temporary = path.with_suffix(".csv.partial")
+    with open(temporary, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=CSV_FIELDS)
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({field: getattr(row, field) for field in CSV_FIELDS})
+    temporary.replace(path)
+
+
+def read_csv(path: str | Path) -> list[ResultRow]:
+    """Read a ``results.csv`` written by :func:`write_csv`.
+
+    :param path: the file
+    """
+
+    def number(text: str) -> float | None:
+        return float(text) if text not in ("", "None") else None
+
+    rows = []
+    with open(path, newline="") as handle:
+        for record in csv.DictReader(handle):
+            rows.append(
+                ResultRow(
+                    algo=record["algo"],
+                    dataset=record["dataset"],
+                    environment=record["environment"],
+                    dataset_ids=record["dataset_ids"],
+                    seed=int(record["seed"]),
+                    n_timesteps=int(record["n_timesteps"]),
+                    normalized_score=number(record["normalized_score"]),
+                    normalized_score_se=number(record["normalized_score_se"]),
+                    mean_return=number(record["mean_return"]),
+                    return_se=number(record["return_se"]),
+                    episodes=int(record["episodes"]),
+                    session_wall_s=float(record["session_wall_s"]),
+                    run_dir=record["run_dir"],
+                )
+            )
+    return rows
+
+
+def score_cells(rows: Sequence[ResultRow]) -> dict[tuple[str, str, str], list[float]]:
+    """Final normalised scores grouped by ``(dataset, environment, algo)`` (one per seed).
+
+    :param rows: the finished runs
+    """
+    cells: dict[tuple[str, str, str], list[float]] = {}
+    for row in rows:
+        if row.normalized_score is not None:
+            cells.setdefault((row.dataset, row.environment, row.algo), []).append(float(row.normalized_score))
+    return cells
+
+
+def _mean_se(values: Sequence[float]) -> tuple[float, float | None]:
+    array = np.asarray(values, dtype=np.float64)
+    se = float(array.std(ddof=1) / np.sqrt(len(array))) if len(array) > 1 else None
+    return float(array.mean()), se
+
+
+def _cell(values: Sequence[float] | None, bold: bool) -> str:
+    if not values:
+        return "—"
+    mean, se = _mean_se(values)
+    text = f"{mean:.1f}" if se is None else f"{mean:.1f} ± {se:.1f}"
+    return f"**{text}**" if bold else text
+
+
+def markdown_table(
+    rows: Sequence[ResultRow],
+    datasets: Sequence[tuple[str, str]] | None = None,
+    algos: Sequence[str] | None = None,
+    title: str | None = None,
+) -> str:
+    """The Table-1-style markdown table of ``rows``.
+
+    :param rows: the finished runs
+    :param datasets: ``(dataset, environment)`` rows in order (default: order of appearance)
+    :param algos: algorithm columns in order (default: order of appearance)
+    :param title: a heading line above the table
+    """
+    cells = score_cells(rows)
+    datasets = list(datasets or dict.fromkeys((row.dataset, row.environment) for row in rows))
+    algos = list(algos or dict.fromkeys(row.algo for row in rows))
+    lines = [f"## {title}", ""] if title else []
+    lines.append("| Dataset | Environment | " + " | ".join(display_name(algo) for algo in algos) + " |")
+    lines.append("|---|---|" + "---|" * len(algos))
+    for dataset, environment in datasets:
+        row = {algo: cells.get((dataset, environment, algo)) for algo in algos}
+        means = {algo: _mean_se(values)[0] for algo, values in row.items() if values}
+        best = max(means.values()) if means else None
+        row_cells = [_cell(row[algo], best is not None and means.get(algo) == best) for algo in algos]
+        lines.append(f"| {dataset} | {environment} | " + " | ".join(row_cells) + " |")
+    mean_cells = []
+    for algo in algos:
+        row_means = [
+            _mean_se(cells[(dataset, environment, algo)])[0]
+            for dataset, environment in datasets
+            if (dataset, environment, algo) in cells
+        ]
+        if not row_means:
+            mean_cells.append("—")
+        else:
+            suffix = "" if len(row_means) == len(datasets) else f" ({len(row_means)}/{len(datasets)})"
+            mean_cells.append(f"{np.mean(row_means):.1f}{suffix}")
+    lines.append("| **Mean** | | " + " | ".join(mean_cells) + " |")
+    seeds = {algo: sorted({row.seed for row in rows if row.algo == algo}) for algo in algos}
+    lines.append("")
+    lines.append(
+        "D4RL normalised score (x100) of the final evaluation; mean ± standard error over seeds (mean only for one seed); "
+        "seeds: " + ", ".join(f"{display_name(algo)} {len(seeds[algo])}" for algo in algos) + "."
+    )
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,340 @@
+"""``sb3-tap train``: one algorithm on one dataset (or a combination), with evaluations, checkpoints and resume.
+
+A new run resolves its hyper-parameters (:mod:`sb3_tap.zoo.config`), writes ``args.yml``, ``config.yml`` and
+``command.txt``, and trains with a :class:`~sb3_tap.common.callbacks.NormalizedScoreEvalCallback` (``evaluations.npz``,
+``best_model.zip``, ``eval/normalized_score``) and a
+:class:`~sb3_tap.common.callbacks.ResumableCheckpointCallback` (``rl_model_<k>_steps.zip``). It ends by saving the final
+model and ``result.json``.
+
+Resume: ``train --resume RUN_DIR``, or ``train --run-dir RUN_DIR ...`` on a directory that already holds a run, loads the
+newest checkpoint and trains the remaining updates with ``reset_num_timesteps=False`` (the saved ``config.yml`` is used,
+so later edits of the YAML files do not change a half-done run). A complete run is left alone.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import shlex
+import sys
+import time
+import warnings
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from sb3_tap.zoo.config import (
+    check_hyperparams,
+    constructor_kwargs,
+    dump_yaml,
+    parse_params,
+    resolve_hyperparams,
+)
+from sb3_tap.zoo.errors import ZooError
+from sb3_tap.zoo.registry import canonical_algo, get_algo_class, suggestion
+from sb3_tap.zoo.runs import CHECKPOINT_PREFIX, RunDir, dataset_slug, next_run_dir
+
+
+@dataclass
+class TrainOptions:
+    """What ``sb3-tap train`` was asked to do (the command-line options).
+
+    :param algo: algorithm name (not needed with ``resume``)
+    :param datasets: dataset id(s); several are concatenated (medium + expert = medium-expert)
+    :param profile: hyper-parameter profile (e.g. ``cpu``)
+    :param seed: seed (default: drawn at random and recorded)
+    :param tensorboard_log: tensorboard root (default: the run directory's ``tensorboard/``)
+    :param eval_freq: override of ``eval_freq``
+    :param eval_episodes: override of ``eval_episodes``
+    :param n_timesteps: override of ``n_timesteps``
+    :param params: ``-params key:value`` items
+    :param log_folder: root of the run directories
+    :param run_dir: use this run directory (resumed when it already holds an unfinished run)
+    :param resume: resume the run in this directory
+    :param config_dir: folder of the YAML files
+    :param device: torch device
+    :param threads: torch intra-op threads (0: torch's default)
+    :param verbose: 0 quiet, 1 training tables and evaluation lines
+    :param progress_bar: show the progress bar over gradient updates
+    :param command: the command line, appended to ``command.txt``
+    """
+
+    algo: str | None = None
+    datasets: list[str] = field(default_factory=list)
+    profile: str | None = None
+    seed: int | None = None
+    tensorboard_log: str | None = None
+    eval_freq: int | None = None
+    eval_episodes: int | None = None
+    n_timesteps: int | None = None
+    params: list[str] = field(default_factory=list)
+    log_folder: str = "logs"
+    run_dir: str | None = None
+    resume: str | None = None
+    config_dir: str | None = None
+    device: str = "auto"
+    threads: int = 1
+    verbose: int = 1
+    progress_bar: bool = True
+    command: str | None = None
+
+
+def local_dataset_ids() -> list[str]:
+    """Ids of the datasets under the current ``MINARI_DATASETS_PATH`` (empty when it cannot be listed)."""
+    import minari
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            return sorted(minari.list_local_datasets())
+        except Exception:  # only used for hints: an unreadable root must not hide the real error
+            return []
+
+
+def check_datasets(dataset_ids: list[str]) -> None:
+    """Fail with one line, and the closest local id, when a dataset is not available locally.
+
+    :param dataset_ids: Minari dataset ids
+    :raises ZooError: for the first missing one
+    """
+    from minari.storage.datasets_root_dir import get_dataset_path
+
+    if not dataset_ids:
+        raise ZooError("no dataset given (--dataset ID)")
+    for dataset_id in dataset_ids:
+        try:
+            found = (get_dataset_path(dataset_id) / "data").is_dir()
+        except Exception:  # a malformed id is simply not found
+            found = False
+        if not found:
+            local = local_dataset_ids()
+            root = os.environ.get("MINARI_DATASETS_PATH", "~/.minari/datasets")
+            hint = suggestion(dataset_id, local) or (f"; local datasets: {', '.join(local[:8])}" if local else "")
+            raise ZooError(f"unknown dataset {dataset_id!r}{hint} (MINARI_DATASETS_PATH={root})")
+
+
+def _plain(value: Any) -> Any:
+    """Tuples as lists, recursively (safe YAML has no tuples)."""
+    if isinstance(value, dict):
+        return {key: _plain(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(item) for item in value]
+    return value
+
+
+def _overrides(options: TrainOptions) -> dict[str, Any]:
+    overrides = parse_params(options.params)
+    for key in ("n_timesteps", "eval_freq", "eval_episodes"):
+        value = getattr(options, key)
+        if value is not None:
+            overrides[key] = value
+    return overrides
+
+
+@dataclass
+class _Plan:
+    """What a train call will do: the run directory, algorithm, datasets, seed, hyper-parameters, resume point."""
+
+    run: RunDir
+    algo: str
+    datasets: list[str]
+    seed: int
+    hyperparams: dict[str, Any]
+    sources: list[str] = field(default_factory=list)
+    checkpoint: str | None = None
+    complete: bool = False
+
+
+def _plan_existing(run: RunDir, options: TrainOptions) -> _Plan:
+    saved = run.args()
+    algo, datasets = canonical_algo(str(saved["algo"])), list(saved["datasets"])
+    if options.algo and canonical_algo(options.algo) != algo:
+        raise ZooError(f"{run.path} holds a {algo} run, not {canonical_algo(options.algo)}")
+    if options.datasets and list(options.datasets) != datasets:
+        raise ZooError(f"{run.path} holds a run on {datasets}, not {list(options.datasets)}")
+    plan = _Plan(run, algo, datasets, int(saved["seed"]), run.config(), [str(run.config_file)])
+    if run.is_complete():
+        plan.complete = True
+    elif run.checkpoints():
+        plan.checkpoint = run.checkpoints()[-1][1]
+    return plan
+
+
+def _plan_new(options: TrainOptions) -> _Plan:
+    if not options.algo:
+        raise ZooError("--algo is required (unless --resume RUN_DIR)")
+    algo = canonical_algo(options.algo)
+    datasets = list(options.datasets)
+    check_datasets(datasets)
+    hyperparams, sources = resolve_hyperparams(algo, datasets, options.profile, _overrides(options), options.config_dir)
+    seed = options.seed if options.seed is not None else secrets.randbelow(2**31 - 1)
+    path = Path(options.run_dir) if options.run_dir else next_run_dir(options.log_folder, algo, dataset_slug(datasets))
+    return _Plan(RunDir(path), algo, datasets, seed, hyperparams, sources)
+
+
+def plan_run(options: TrainOptions) -> _Plan:
+    """Decide the run directory and whether this call starts, resumes or skips a run (checks all inputs first).
+
+    :param options: the command-line options
+    :raises ZooError: for bad input
+    """
+    if options.resume:
+        plan = _plan_existing(RunDir(Path(options.resume)).require_run(), options)
+    elif options.run_dir and RunDir(Path(options.run_dir)).is_run():
+        plan = _plan_existing(RunDir(Path(options.run_dir)), options)
+    else:
+        plan = _plan_new(options)
+    if not plan.complete:
+        check_datasets(plan.datasets)
+        check_hyperparams(get_algo_class(plan.algo), plan.hyperparams, plan.sources)
+    return plan
+
+
+def _write_run_files(plan: _Plan, options: TrainOptions) -> None:
+    run = plan.run
+    run.path.mkdir(parents=True, exist_ok=True)
+    if not run.is_run():
+        args = {
+            "algo": plan.algo,
+            "datasets": plan.datasets,
+            "env": plan.datasets[0],  # rl-zoo's key for what the agent was trained on
+            "seed": plan.seed,
+            **{k: v for k, v in asdict(options).items() if k not in ("algo", "datasets", "seed", "command")},
+        }
+        dump_yaml(_plain(args), run.args_file)
+        dump_yaml(_plain(plan.hyperparams), run.config_file)
+    command = options.command or shlex.join([os.path.basename(sys.argv[0]), *sys.argv[1:]])
+    with open(run.path / "command.txt", "a") as handle:
+        handle.write(command + "\n")
+
+
+def _build_model(plan: _Plan, options: TrainOptions, tensorboard_log: str) -> Any:
+    cls = get_algo_class(plan.algo)
+    if plan.checkpoint is not None:
+        try:
+            return cls.load(plan.checkpoint, dataset=plan.datasets, device=options.device)
+        except (ValueError, OSError, KeyError) as error:
+            raise ZooError(f"cannot load checkpoint {plan.checkpoint}: {error}") from error
+    kwargs = constructor_kwargs(plan.hyperparams)
+    try:
+        return cls(
+            plan.hyperparams["policy"],
+            dataset=plan.datasets,
+            seed=plan.seed,
+            tensorboard_log=tensorboard_log,
+            verbose=options.verbose,
+            device=options.device,
+            **kwargs,
+        )
+    except (ValueError, TypeError) as error:
+        raise ZooError(f"cannot build {cls.__name__}: {' '.join(str(error).split())}") from error
+
+
+def _callbacks(plan: _Plan, model: Any, options: TrainOptions) -> tuple[list[Any], Any]:
+    from sb3_tap.common.callbacks import NormalizedScoreEvalCallback, ResumableCheckpointCallback
+    from sb3_tap.zoo.envs import make_eval_vec_env
+
+    hp = plan.hyperparams
+    callbacks: list[Any] = []
+    if hp["checkpoint_freq"] and hp["checkpoint_freq"] > 0:
+        callbacks.append(ResumableCheckpointCallback(hp["checkpoint_freq"], str(plan.run.path), CHECKPOINT_PREFIX))
+    evaluation = None
+    if hp["eval_episodes"] and hp["eval_episodes"] > 0:
+        eval_env = make_eval_vec_env(plan.datasets, hp["n_envs"], hp["env_wrapper"], seed=plan.seed + 10_000)
+        evaluation = NormalizedScoreEvalCallback(
+            eval_env,
+            dataset_ids=plan.datasets,
+            n_eval_episodes=hp["eval_episodes"],
+            eval_freq=hp["eval_freq"] or 0,
+            log_path=str(plan.run.path),
+            best_model_save_path=str(plan.run.path),
+            deterministic=hp["eval_deterministic"],
+            verbose=options.verbose,
+            warn=False,
+        )
+        callbacks.append(evaluation)
+    return callbacks, evaluation
+
+
+def _result(plan: _Plan, model: Any, evaluation: Any, wall: float, updates: int) -> dict[str, Any]:
+    import numpy as np
+
+    from sb3_tap.common.callbacks import standard_error
+
+    result: dict[str, Any] = {
+        "algo": plan.algo,
+        "datasets": plan.datasets,
+        "slug": dataset_slug(plan.datasets),
+        "seed": plan.seed,
+        "n_timesteps": int(model.num_timesteps),
+        "session_wall_s": round(wall, 2),
+        "session_updates": updates,
+        "completed_at": time.strftime("%Y-%m-%d %H:%M:%S"),
+    }
+    if evaluation is not None and evaluation.evaluations_results:
+        returns = evaluation.evaluations_results[-1]
+        final: dict[str, Any] = {
+            "timesteps": int(evaluation.evaluations_timesteps[-1]),
+            "episodes": len(returns),
+            "mean_return": float(np.mean(returns)),
+            "return_se": standard_error(returns),
+            "mean_ep_length": float(np.mean(evaluation.evaluations_length[-1])),
+        }
+        if evaluation.evaluations_scores:
+            scores = evaluation.evaluations_scores[-1]
+            final.update(normalized_score=float(np.mean(scores)), normalized_score_se=standard_error(scores))
+            means = [float(np.mean(s)) for s in evaluation.evaluations_scores]
+            best = int(np.argmax(means))
+            result["best"] = {"timesteps": int(evaluation.evaluations_timesteps[best]), "normalized_score": means[best]}
+        result["final"] = final
+    return result
+
+
+def train(options: TrainOptions) -> RunDir:
+    """Train (or resume, or skip when complete) one run; returns its directory.
+
+    :param options: the command-line options
+    :raises ZooError: for bad input (before any training starts)
+    """
+    import torch
+
+    from sb3_tap.common.callbacks import save_atomically
+
+    if options.threads > 0:
+        torch.set_num_threads(options.threads)
+    plan = plan_run(options)
+    run = plan.run
+    if plan.complete:
+        print(f"{run.path} is complete (result.json exists); nothing to do")
+        return run
+    slug = dataset_slug(plan.datasets)
+    tensorboard_log = os.path.join(options.tensorboard_log, slug) if options.tensorboard_log else str(run.path / "tensorboard")
+    resuming = plan.checkpoint is not None
+    _write_run_files(plan, options)
+    model = _build_model(plan, options, tensorboard_log)
+    if options.verbose:
+        what = f"resuming from {plan.checkpoint} (update {model.num_timesteps})" if resuming else "starting"
+        print(f"{plan.algo} on {'+'.join(plan.datasets)} (seed {plan.seed}): {what}; run directory {run.path}")
+    callbacks, evaluation = _callbacks(plan, model, options)
+    remaining = max(int(plan.hyperparams["n_timesteps"]) - int(model.num_timesteps), 0)
+    start, start_updates = time.perf_counter(), int(model.num_timesteps)
+    model.learn(
+        remaining,
+        callback=callbacks,
+        log_interval=plan.hyperparams["log_interval"],
+        tb_log_name=plan.algo,
+        reset_num_timesteps=not resuming,
+        progress_bar=options.progress_bar,
+    )
+    wall = time.perf_counter() - start
+    save_atomically(model, str(run.final_model(slug)))
+    result = _result(plan, model, evaluation, wall, int(model.num_timesteps) - start_updates)
+    with open(run.result_file, "w") as handle:
+        json.dump(result, handle, indent=2)
+    if options.verbose:
+        final = result.get("final", {})
+        score = final.get("normalized_score")
+        summary = f"normalized score {score:.1f} +- {final['normalized_score_se']:.1f}" if score is not None else "done"
+        print(f"{plan.algo} on {'+'.join(plan.datasets)}: {summary}; model {run.final_model(slug)}")
+    return run

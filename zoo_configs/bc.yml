@@ -1,0 +1,24 @@
+# Behaviour cloning. Precedence and zoo keys: see tap.yml.
+# Values: BC constructor arguments (sb3_tap/baselines/bc.py) and BCPolicy's policy_kwargs.
+
+default:
+  policy: MlpPolicy
+  n_timesteps: 1000000
+  batch_size: 256
+  learning_rate: 1.0e-3
+  policy_kwargs:
+    net_arch: [256, 256]
+  eval_freq: 5000
+  eval_episodes: 10
+  n_envs: 10
+  checkpoint_freq: 50000
+  log_interval: 5000
+
+profiles:
+  # ~20 minutes of training with one torch thread on the shared 2-core machine (236 updates/s measured on hopper).
+  cpu:
+    default:
+      n_timesteps: 300000
+      eval_freq: 30000
+      checkpoint_freq: 30000
+      log_interval: 5000

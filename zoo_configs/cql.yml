@@ -1,0 +1,48 @@
+# CQL(H) (Kumar, Zhou, Tucker & Levine, NeurIPS 2020). Precedence and zoo keys: see tap.yml.
+# Values: CQL constructor arguments (sb3_tap/baselines/cql.py) and CQLPolicy's policy_kwargs.
+
+default: &locomotion
+  policy: MlpPolicy
+  n_timesteps: 1000000
+  batch_size: 256
+  learning_rate: 3.0e-4       # critic
+  actor_learning_rate: 1.0e-4
+  gamma: 0.99
+  tau: 0.005
+  ent_coef: auto
+  backup_entropy: false       # the reference's deterministic backup
+  min_q_weight: 10.0          # alpha (the class default, see sb3_tap/baselines/cql.py)
+  n_actions: 10
+  importance_sampling: true
+  lagrange: false
+  policy_bc_steps: 40000      # the reference's behaviour-cloning warm start of the actor
+  policy_kwargs:
+    net_arch: [256, 256]
+  eval_freq: 5000
+  eval_episodes: 10
+  n_envs: 10
+  checkpoint_freq: 50000
+  log_interval: 5000
+
+# AntMaze and Adroit: the Lagrangian variant keeps the gap near a threshold instead of a fixed alpha.
+"*/antmaze/*": &lagrange
+  lagrange: true
+  min_q_weight: 5.0
+  target_action_gap: 5.0
+"*/adroit/*": *lagrange
+"D4RL/pen/*": *lagrange
+"D4RL/door/*": *lagrange
+"D4RL/hammer/*": *lagrange
+"D4RL/relocate/*": *lagrange
+
+profiles:
+  # CQL is the slowest baseline (31 critic evaluations per state): ~25 minutes with one torch thread at the
+  # measured rate with bfloat16 autocast on the shared 2-core machine; the BC warm start keeps its 4% share.
+  cpu:
+    default:
+      n_timesteps: 10000
+      mixed_precision: true
+      policy_bc_steps: 400
+      eval_freq: 1000
+      checkpoint_freq: 1000
+      log_interval: 200

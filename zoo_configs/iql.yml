@@ -1,0 +1,47 @@
+# IQL (Kostrikov, Nair & Levine, ICLR 2022). Precedence and zoo keys: see tap.yml.
+# Values: IQL constructor arguments (sb3_tap/baselines/iql.py) and IQLPolicy's policy_kwargs.
+
+default: &locomotion
+  policy: MlpPolicy
+  n_timesteps: 1000000
+  batch_size: 256
+  learning_rate: 3.0e-4
+  actor_lr_schedule: cosine
+  gamma: 0.99
+  tau: 0.005
+  expectile: 0.7
+  temperature: 3.0            # beta of the advantage weights
+  max_weight: 100.0
+  reward_scaling: locomotion  # 1000 / (max - min episode return)
+  policy_kwargs:
+    net_arch: [256, 256]
+  eval_freq: 5000
+  eval_episodes: 10
+  n_envs: 10
+  checkpoint_freq: 50000
+  log_interval: 5000
+
+# Adroit (the paper's dexterous-manipulation setting; it also uses dropout 0.1 in the actor, not available here).
+"*/adroit/*": &adroit
+  expectile: 0.7
+  temperature: 0.5
+  reward_scaling: null
+"D4RL/pen/*": *adroit
+"D4RL/door/*": *adroit
+"D4RL/hammer/*": *adroit
+"D4RL/relocate/*": *adroit
+
+# AntMaze (the paper also subtracts 1 from the sparse rewards, which reward_scaling cannot express).
+"*/antmaze/*":
+  expectile: 0.9
+  temperature: 10.0
+  reward_scaling: null
+
+profiles:
+  # ~25 minutes of training with one torch thread on the shared 2-core machine (38 updates/s measured on hopper).
+  cpu:
+    default:
+      n_timesteps: 50000
+      eval_freq: 5000
+      checkpoint_freq: 5000
+      log_interval: 1000

@@ -1,0 +1,122 @@
+# TAP (Jiang et al., "Efficient Planning in a Compact Latent Action Space", ICLR 2023).
+#
+# Keys: dataset ids, glob patterns on dataset ids, `default`, and `profiles`. Precedence, lowest first (keys merged,
+# nested mappings such as policy_kwargs merged key by key):
+#   default < glob patterns (less specific first) < exact ids < the chosen profile's default < its globs < its exact ids
+#   < -params on the command line
+# Values: TAP constructor arguments (sb3_tap/tap/tap.py), policy_kwargs of TAPPolicy (sb3_tap/tap/policies.py), and the
+# zoo keys n_timesteps, policy, eval_freq, eval_episodes, n_envs, eval_deterministic, env_wrapper, checkpoint_freq,
+# log_interval (sb3_tap/zoo/config.py). n_timesteps counts gradient updates of both stages together.
+
+# Gym-MuJoCo locomotion: the paper's defaults.
+default: &locomotion
+  policy: MlpPolicy
+  # The reference trains each stage for 50 epochs of a 1M-step dataset at batch 512 (~100k updates per stage).
+  n_timesteps: 200000
+  prior_start: 0.5            # the prior trains on the frozen encoder's codes from this fraction of the run on
+  batch_size: 512
+  learning_rate: 2.0e-4
+  sequence_length: 24         # T (the reference samples 25 steps; a multiple of latent_step here)
+  latent_step: 3              # L
+  discount: 0.99
+  termination_penalty: -100
+  horizon: 15                 # H
+  beam_width: 64              # B
+  expansion: 4                # E
+  ood_weight: 500.0           # alpha of the OOD penalty
+  prob_threshold: 0.05        # beta
+  planner: beam
+  policy_kwargs:
+    n_layer: 4
+    n_head: 4
+    n_embd: 512
+    code_dim: 512
+    n_codes: 512              # K
+    dropout: 0.1
+  eval_freq: 50000
+  eval_episodes: 10
+  n_envs: 10                  # plans for the 10 evaluation envs are made in one batch
+  checkpoint_freq: 10000
+  log_interval: 1000
+
+"*/hopper/*": *locomotion
+"*/halfcheetah/*": *locomotion
+"*/walker2d/*": *locomotion
+"*/ant/*": *locomotion
+
+# Adroit hand manipulation: no termination penalty, horizon 24, beam width 256, 3 layers of width 256.
+"*/adroit/*": &adroit
+  n_timesteps: 40000          # the reference's 10 epochs (per stage) of a 1M-step dataset
+  termination_penalty: null
+  horizon: 24
+  beam_width: 256
+  policy_kwargs:
+    n_layer: 3
+    n_embd: 256
+    code_dim: 256
+  eval_freq: 10000
+"D4RL/pen/*": *adroit
+"D4RL/door/*": *adroit
+"D4RL/hammer/*": *adroit
+"D4RL/relocate/*": *adroit
+
+# AntMaze: a large codebook, a long discount, short windows and a beam of 2.
+"*/antmaze/*":
+  termination_penalty: null
+  discount: 0.998
+  sequence_length: 15
+  beam_width: 2
+  policy_kwargs:
+    n_codes: 8192
+
+profiles:
+  # ~30-minute-class runs on 2 CPU cores (one torch thread per run). The TAP engineer tunes these numbers: they are
+  # all here. Measured with one thread on the shared 2-core machine (load ~4): see the zoo's README section.
+  cpu:
+    default:
+      n_timesteps: 6000
+      prior_start: 0.6
+      batch_size: 256
+      mixed_precision: true
+      horizon: 15
+      beam_width: 32
+      expansion: 4
+      policy_kwargs:
+        n_layer: 3
+        n_head: 4
+        n_embd: 128
+        code_dim: 128
+        dropout: 0.1
+      eval_freq: 0            # planning is the expensive part: evaluate once, at the end of training
+      eval_episodes: 10
+      n_envs: 10
+      checkpoint_freq: 500
+      log_interval: 100
+    # Keep the domains' planning choices that the generic cpu settings above would override.
+    "*/adroit/*": &cpu_adroit
+      horizon: 24
+    "D4RL/pen/*": *cpu_adroit
+    "D4RL/door/*": *cpu_adroit
+    "D4RL/hammer/*": *cpu_adroit
+    "D4RL/relocate/*": *cpu_adroit
+    "*/antmaze/*":
+      beam_width: 2
+
+  # `sb3-tap quickstart`: the cpu profile shrunk to a few minutes on a low-dimensional task (InvertedPendulum).
+  quickstart:
+    extends: cpu
+    default:
+      n_timesteps: 1500
+      batch_size: 64
+      sequence_length: 12
+      horizon: 9
+      beam_width: 16
+      expansion: 4
+      policy_kwargs:
+        n_layer: 2
+        n_embd: 64
+        code_dim: 64
+        n_codes: 64
+      eval_episodes: 5
+      n_envs: 5
+      checkpoint_freq: 500

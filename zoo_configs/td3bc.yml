@@ -1,0 +1,30 @@
+# TD3+BC (Fujimoto & Gu, NeurIPS 2021). Precedence and zoo keys: see tap.yml.
+# Values: TD3BC constructor arguments (sb3_tap/baselines/td3bc.py) and TD3BCPolicy's policy_kwargs.
+
+default:
+  policy: MlpPolicy
+  n_timesteps: 1000000
+  batch_size: 256
+  learning_rate: 3.0e-4
+  gamma: 0.99
+  tau: 0.005
+  alpha: 2.5
+  policy_noise: 0.2
+  noise_clip: 0.5
+  policy_delay: 2
+  policy_kwargs:
+    net_arch: [256, 256]
+  eval_freq: 5000
+  eval_episodes: 10
+  n_envs: 10
+  checkpoint_freq: 50000
+  log_interval: 5000
+
+profiles:
+  # ~20 minutes of training with one torch thread on the shared 2-core machine (84 updates/s measured on hopper).
+  cpu:
+    default:
+      n_timesteps: 100000
+      eval_freq: 10000
+      checkpoint_freq: 10000
+      log_interval: 2000
