@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.monitor import Monitor
@@ -156,12 +157,8 @@ def run(dataset: str, name: str, steps: int, args: argparse.Namespace) -> dict[s
     train_wall = time.perf_counter() - start
 
     start = time.perf_counter()
-    eval_env = DummyVecEnv([lambda: Monitor(model.make_eval_env())])
-    eval_env.seed(args.seed + 1000)
-    returns, _ = evaluate_policy(model, eval_env, n_eval_episodes=args.eval_episodes, return_episode_rewards=True)
+    returns, scores = evaluate(model, dataset, args.eval_episodes, args.seed)
     eval_wall = time.perf_counter() - start
-    returns = np.asarray(returns, dtype=np.float64)
-    scores = normalized_score(dataset, returns)
     n = len(returns)
     row = {
         "dataset": dataset,
@@ -185,6 +182,58 @@ def run(dataset: str, name: str, steps: int, args: argparse.Namespace) -> dict[s
     with (Path(args.results_dir) / "baselines.jsonl").open("a") as file:
         file.write(json.dumps({"dataset": dataset, "algorithm": name, "final_metrics": last_metrics(log_dir)}) + "\n")
     return row
+
+
+def evaluate(model: OfflineAlgorithm, dataset: str, n_episodes: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Episode returns of the deterministic policy on the recovered env, and their normalised scores."""
+    eval_env = DummyVecEnv([lambda: Monitor(model.make_eval_env())])
+    eval_env.seed(seed + 1000)
+    returns, _ = evaluate_policy(model, eval_env, n_eval_episodes=n_episodes, return_episode_rewards=True)
+    returns = np.asarray(returns, dtype=np.float64)
+    return returns, normalized_score(dataset, returns)
+
+
+class CurveCallback(BaseCallback):
+    """Evaluate every ``eval_every`` updates and append (updates, score) rows to a CSV (the learning-curve mode)."""
+
+    def __init__(self, dataset: str, eval_every: int, n_episodes: int, seed: int, path: Path, name: str) -> None:
+        super().__init__()
+        self.dataset, self.eval_every, self.n_episodes, self.seed = dataset, eval_every, n_episodes, seed
+        self.path, self.name = path, name
+        self.start = time.perf_counter()
+
+    def _on_step(self) -> bool:
+        if self.model.num_timesteps % self.eval_every == 0:
+            returns, scores = evaluate(self.model, self.dataset, self.n_episodes, self.seed)
+            n = len(scores)
+            row = {
+                "dataset": self.dataset,
+                "algorithm": self.name,
+                "gradient_steps": self.model.num_timesteps,
+                "wall_s": round(time.perf_counter() - self.start, 1),
+                "score_mean": round(float(scores.mean()), 2),
+                "score_se": round(float(scores.std(ddof=1) / np.sqrt(n)), 2),
+                "return_mean": round(float(returns.mean()), 1),
+            }
+            new = not self.path.exists()
+            with self.path.open("a", newline="") as file:
+                writer = csv.DictWriter(file, fieldnames=list(row))
+                if new:
+                    writer.writeheader()
+                writer.writerow(row)
+            print(f"=== curve {json.dumps(row)}", flush=True)
+        return True
+
+
+def learning_curve(args: argparse.Namespace, steps: dict[str, int]) -> None:
+    """Train the first of ``--algorithms`` on the first of ``--datasets`` with periodic evaluation (diagnosis)."""
+    name, dataset = args.algorithms[0], args.datasets[0]
+    model = ALGORITHMS[name]("MlpPolicy", dataset, seed=args.seed, verbose=0, **CONFIGS[name])
+    model.set_logger(configure(str(Path(args.work_dir) / f"curve_{dataset.replace('/', '_')}_{name}"), ["stdout", "csv"]))
+    path = Path(args.results_dir) / "baselines_curve.csv"
+    print(f"=== curve of {name} on {dataset}: {steps[name]} steps, evaluated every {args.curve}", flush=True)
+    callback = CurveCallback(dataset, args.curve, args.eval_episodes, args.seed, path, name)
+    model.learn(steps[name], callback=callback, log_interval=args.log_interval)
 
 
 def calibrate(args: argparse.Namespace) -> None:
@@ -215,6 +264,9 @@ def main() -> None:
     parser.add_argument("--work-dir", default="/tmp/sb3_tap_baselines_bench", help="SB3 logger output of each run")
     parser.add_argument("--results-dir", default=str(RESULTS), help="where baselines.{csv,md,jsonl} are written")
     parser.add_argument("--calibrate", action="store_true", help="only measure updates/s")
+    parser.add_argument(
+        "--curve", type=int, default=0, help="learning-curve mode: evaluate every this many updates (first algorithm/dataset)"
+    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     if "MINARI_DATASETS_PATH" not in os.environ:
@@ -227,6 +279,9 @@ def main() -> None:
         steps[name] = int(value)
     if args.calibrate:
         calibrate(args)
+        return
+    if args.curve:
+        learning_curve(args, steps)
         return
 
     results = Path(args.results_dir)
