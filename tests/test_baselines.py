@@ -284,6 +284,19 @@ def test_td3bc_delays_actor_updates(tiny_dataset_id: str) -> None:
     assert not all(torch.equal(a, b) for a, b in zip(before, model.policy.actor.parameters(), strict=True))
 
 
+def test_iql_deterministic_actor(tiny_dataset_id: str, tmp_path: Path) -> None:
+    kwargs = {**SMALL, "policy_kwargs": {"net_arch": [32, 32], "deterministic_actor": True}}
+    model = IQL("MlpPolicy", tiny_dataset_id, **kwargs)
+    record = recording_logger(model)
+    model.learn(20, log_interval=10)
+    assert "train/actor_log_std" not in record.dumps[-1]
+    states = load_episodes(tiny_dataset_id).observations[:8]
+    actions = model.predict(states, deterministic=True)[0]
+    np.testing.assert_array_equal(model.predict(states, deterministic=False)[0], actions)  # no noise to sample
+    model.save(tmp_path / "iql")
+    np.testing.assert_array_equal(IQL.load(tmp_path / "iql").predict(states, deterministic=True)[0], actions)
+
+
 def test_iql_locomotion_reward_scaling(tiny_dataset_id: str) -> None:
     model = IQL("MlpPolicy", tiny_dataset_id, reward_scaling="locomotion", **SMALL)
     model.learn(1, log_interval=0)

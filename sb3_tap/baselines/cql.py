@@ -175,7 +175,8 @@ class CQL(TransitionOfflineAlgorithm):
         kwargs: dict[str, Any] = {"actor_learning_rate": self.actor_learning_rate}
         if self.ent_coef != "auto":
             kwargs["initial_ent_coef"] = float(self.ent_coef)
-        return self.policy_class(self.observation_space, self.action_space, self.lr_schedule, **kwargs, **self.policy_kwargs)
+        kwargs.update(self.policy_kwargs)  # explicit policy_kwargs win
+        return self.policy_class(self.observation_space, self.action_space, self.lr_schedule, **kwargs)
 
     def _setup_model(self) -> None:
         super()._setup_model()
