@@ -106,7 +106,7 @@ profiles:
   quickstart:
     extends: cpu
     default:
-      n_timesteps: 1500
+      n_timesteps: 2000
       batch_size: 64
       sequence_length: 12
       horizon: 9
@@ -117,6 +117,6 @@ profiles:
         n_embd: 64
         code_dim: 64
         n_codes: 64
-      eval_episodes: 5
-      n_envs: 5
+      eval_episodes: 10
+      n_envs: 10
       checkpoint_freq: 500

@@ -1,0 +1,131 @@
+"""``sb3-tap quickstart``: the whole pipeline in minutes on a CPU.
+
+1. collect D4RL-style InvertedPendulum-v5 datasets (``quickstart/invertedpendulum/{medium,expert,medium-replay}-v0``)
+   with a small, fast SAC (:func:`sb3_tap.data.collect.generate_datasets`; episodes capped at 200 steps);
+2. train TAP on the medium dataset with the ``quickstart`` profile of ``zoo_configs/tap.yml`` (the ``cpu`` profile
+   shrunk: see that file) through ``sb3-tap train``;
+3. evaluate it with ``sb3-tap evaluate`` and print the normalised score and where the tensorboard logs are.
+
+Everything goes under ``--folder`` (default ``logs/quickstart``): the datasets in ``datasets/`` (a Minari root: set
+``MINARI_DATASETS_PATH`` to it to reuse them), the run in ``runs/tap/...``. A second call reuses the datasets.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+ENV_ID = "InvertedPendulum-v5"
+NAMESPACE = "quickstart"
+#: Episodes are capped at this many steps (the registered limit is 1000) so that evaluation takes seconds.
+MAX_EPISODE_STEPS = 200
+#: Small SAC that balances the pendulum within ~5k steps (found by a short search; SB3's defaults need far more).
+SAC_KWARGS: dict[str, Any] = {
+    "learning_rate": 1e-3,
+    "batch_size": 128,
+    "gamma": 0.98,
+    "tau": 0.02,
+    "ent_coef": "auto_0.1",
+    "policy_kwargs": {"net_arch": [64, 64]},
+}
+SAC_STEPS = 8000
+DATASET_STEPS = 10_000
+TRAIN_ON = "medium"
+
+
+def dataset_id(name: str) -> str:
+    """The quickstart dataset id of ``name`` (``medium``, ``expert``, ``medium-replay``).
+
+    :param name: D4RL-style dataset name
+    """
+    return f"{NAMESPACE}/invertedpendulum/{name}-v0"
+
+
+def collect(seed: int = 0, work_dir: str | Path | None = None) -> None:
+    """Write the quickstart datasets into the current ``MINARI_DATASETS_PATH`` (skipped when they exist).
+
+    :param seed: seed of SAC and the rollouts
+    :param work_dir: SAC checkpoints and summary
+    """
+    import gymnasium as gym
+    from minari.storage.datasets_root_dir import get_dataset_path
+
+    from sb3_tap.data.collect import DATASET_NAMES, generate_datasets
+
+    if all((get_dataset_path(dataset_id(name)) / "data").is_dir() for name in DATASET_NAMES):
+        print(f"[quickstart] datasets {', '.join(dataset_id(n) for n in DATASET_NAMES)} exist: reusing them")
+        return
+    spec = dataclasses.replace(gym.spec(ENV_ID), max_episode_steps=MAX_EPISODE_STEPS)
+    print(f"[quickstart] 1/3 collecting datasets: SAC for {SAC_STEPS} steps on {ENV_ID} (episodes of <= {MAX_EPISODE_STEPS})")
+    generate_datasets(
+        spec,  # type: ignore[arg-type]  # generate_datasets goes through env_spec_of, which takes a spec as well
+        NAMESPACE,
+        SAC_STEPS,
+        checkpoint_freq=1000,
+        eval_episodes=3,
+        dataset_steps=DATASET_STEPS,
+        learning_starts=200,
+        random_episodes=20,
+        work_dir=work_dir,
+        seed=seed,
+        overwrite=True,
+        sac_kwargs=SAC_KWARGS,
+    )
+
+
+def quickstart(
+    folder: str | Path = "logs/quickstart", seed: int = 0, threads: int = 1, params: Sequence[str] = ()
+) -> dict[str, Any]:
+    """Collect, train, evaluate; returns the evaluation report.
+
+    :param folder: where datasets and runs go
+    :param seed: seed of every step
+    :param threads: torch intra-op threads (0: torch's default)
+    :param params: extra ``-params`` for the TAP run
+    """
+    import torch
+
+    from sb3_tap.zoo.evaluate import evaluate, format_report
+    from sb3_tap.zoo.train import TrainOptions, train
+
+    start = time.perf_counter()
+    if threads > 0:
+        torch.set_num_threads(threads)
+    folder = Path(folder).resolve()
+    datasets_root = folder / "datasets"
+    datasets_root.mkdir(parents=True, exist_ok=True)
+    os.environ["MINARI_DATASETS_PATH"] = str(datasets_root)
+    collect(seed, work_dir=folder / "collect")
+    collected = time.perf_counter()
+
+    print(f"[quickstart] 2/3 training TAP on {dataset_id(TRAIN_ON)} (profile quickstart of zoo_configs/tap.yml)")
+    options = TrainOptions(
+        algo="tap",
+        datasets=[dataset_id(TRAIN_ON)],
+        profile="quickstart",
+        seed=seed,
+        params=list(params),
+        log_folder=str(folder / "runs"),
+        threads=threads,
+        command=f"sb3-tap quickstart --folder {folder} --seed {seed}",
+    )
+    run = train(options)
+    trained = time.perf_counter()
+
+    print("[quickstart] 3/3 evaluating the final model")
+    report = evaluate(str(run.path), which="final", seed=seed + 1, threads=threads)
+    print(format_report(report))
+    score = report.get("normalized_score")
+    if score is not None:
+        print(f"[quickstart] TAP normalised score on {dataset_id(TRAIN_ON)}: {score['mean']:.1f} +- {score['se']:.1f}")
+    print(f"[quickstart] tensorboard logs: tensorboard --logdir {run.path / 'tensorboard'}")
+    print(f"[quickstart] reuse the datasets with: export MINARI_DATASETS_PATH={datasets_root}")
+    print(
+        f"[quickstart] wall time: {time.perf_counter() - start:.0f} s (collect {collected - start:.0f} s, "
+        f"train {trained - collected:.0f} s, evaluate {time.perf_counter() - trained:.0f} s)"
+    )
+    return report
