@@ -249,4 +249,3 @@ class ResumableCheckpointCallback(CheckpointCallback):
                 for _, old in list_checkpoints(self.save_path, self.name_prefix)[: -self.keep_last]:
                     os.remove(old)
         return True
-

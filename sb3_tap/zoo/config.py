@@ -189,9 +189,9 @@ def _check_mapping(value: Any, where: str) -> dict[str, Any]:
     return value
 
 
-def _profile_chain(profiles: dict[str, Any], name: str, path: Path) -> list[dict[str, Any]]:
-    """The sections of profile ``name``, its ``extends`` ancestors first."""
-    chain: list[dict[str, Any]] = []
+def _profile_chain(profiles: dict[str, Any], name: str, path: Path) -> list[tuple[str, dict[str, Any]]]:
+    """``(name, sections)`` of profile ``name`` and its ``extends`` ancestors, the ancestors first."""
+    chain: list[tuple[str, dict[str, Any]]] = []
     seen: list[str] = []
     current: str | None = name
     while current is not None:
@@ -202,7 +202,7 @@ def _profile_chain(profiles: dict[str, Any], name: str, path: Path) -> list[dict
             raise ZooError(f"profile {current!r} of {path} extends itself ({' -> '.join([*seen, current])})")
         seen.append(current)
         profile = _check_mapping(profiles[current], f"profile {current!r} of {path}")
-        chain.insert(0, profile)
+        chain.insert(0, (current, profile))
         current = profile.get(EXTENDS_KEY)
     return chain
 
@@ -231,9 +231,9 @@ def resolve_hyperparams(
         layers.append((f"{path.name}:{key}", _check_mapping(content[key], f"{path}: {key!r}")))
     if profile:
         profiles = _check_mapping(content.get(PROFILES_KEY), f"{path}: {PROFILES_KEY!r}")
-        for sections in _profile_chain(profiles, profile, path):
+        for name, sections in _profile_chain(profiles, profile, path):
             for key in matching_sections(sections, dataset_ids):
-                layers.append((f"{path.name}:{PROFILES_KEY}.{profile}.{key}", _check_mapping(sections[key], key)))
+                layers.append((f"{path.name}:{PROFILES_KEY}.{name}.{key}", _check_mapping(sections[key], key)))
     if overrides:
         layers.append(("-params", overrides))
     merged = dict(ZOO_DEFAULTS)

@@ -43,7 +43,7 @@ def wrapper_specs(spec: Any) -> list[tuple[type, dict[str, Any]]]:
         if isinstance(item, str):
             parsed.append((_import_wrapper(item), {}))
         elif isinstance(item, dict) and len(item) == 1:
-            (name, kwargs), = item.items()
+            ((name, kwargs),) = item.items()
             if kwargs is not None and not isinstance(kwargs, dict):
                 raise ZooError(f"env_wrapper {name!r}: its arguments must be a mapping, got {kwargs!r}")
             parsed.append((_import_wrapper(name), dict(kwargs or {})))

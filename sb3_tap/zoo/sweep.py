@@ -226,9 +226,7 @@ def write_report(sweep: Sweep) -> str:
     rows = collect_rows(sweep)
     sweep.log_folder.mkdir(parents=True, exist_ok=True)
     write_csv(rows, sweep.results_csv)
-    table = markdown_table(
-        rows, [(d.label, d.environment) for d in sweep.datasets], sweep.algos, title=f"{sweep.name}"
-    )
+    table = markdown_table(rows, [(d.label, d.environment) for d in sweep.datasets], sweep.algos, title=f"{sweep.name}")
     finished = f"{len(rows)} of {len(sweep.runs)} runs finished.\n"
     temporary = sweep.table_md.with_suffix(".md.partial")
     temporary.write_text(table + "\n" + finished)

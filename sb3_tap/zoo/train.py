@@ -311,8 +311,8 @@ def train(options: TrainOptions) -> RunDir:
     slug = dataset_slug(plan.datasets)
     tensorboard_log = os.path.join(options.tensorboard_log, slug) if options.tensorboard_log else str(run.path / "tensorboard")
     resuming = plan.checkpoint is not None
+    model = _build_model(plan, options, tensorboard_log)  # before writing anything: bad values leave no run behind
     _write_run_files(plan, options)
-    model = _build_model(plan, options, tensorboard_log)
     if options.verbose:
         what = f"resuming from {plan.checkpoint} (update {model.num_timesteps})" if resuming else "starting"
         print(f"{plan.algo} on {'+'.join(plan.datasets)} (seed {plan.seed}): {what}; run directory {run.path}")

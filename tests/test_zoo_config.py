@@ -1,0 +1,221 @@
+"""Tests of the zoo's hyper-parameter files: precedence, profiles, checks against the algorithms, ``-params`` parsing."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from sb3_tap.zoo.config import (
+    ZOO_DEFAULTS,
+    check_hyperparams,
+    constructor_kwargs,
+    default_config_dir,
+    load_yaml,
+    matching_sections,
+    parse_params,
+    parse_value,
+    resolve_hyperparams,
+)
+from sb3_tap.zoo.errors import ZooError
+from sb3_tap.zoo.registry import ALGOS, get_algo_class
+
+TOY = """
+default:
+  n_timesteps: 100
+  batch_size: 64
+  horizon: 15
+  policy_kwargs: {n_layer: 4, n_embd: 512}
+"*/hopper/*":
+  horizon: 12
+  policy_kwargs: {n_embd: 256}
+"sb3tap/*":
+  horizon: 9
+  beam_width: 8
+sb3tap/hopper/medium-v0:
+  batch_size: 32
+"sb3tap/hopper/medium-v0+sb3tap/hopper/expert-v0":
+  batch_size: 16
+profiles:
+  cpu:
+    default: {n_timesteps: 10, horizon: 6}
+    "*/hopper/*": {beam_width: 2}
+  tiny:
+    extends: cpu
+    default: {policy_kwargs: {n_layer: 1}}
+  loop:
+    extends: loop
+"""
+
+
+@pytest.fixture
+def toy_dir(tmp_path: Path) -> Path:
+    (tmp_path / "tap.yml").write_text(TOY)
+    return tmp_path
+
+
+def test_default_only_for_unmatched_dataset(toy_dir: Path) -> None:
+    params, sources = resolve_hyperparams("tap", ["other/pendulum/x-v0"], config_dir=toy_dir)
+    assert params["horizon"] == 15 and params["batch_size"] == 64
+    assert sources == ["tap.yml:default"]
+    # zoo keys the file does not set come from the zoo defaults
+    assert params["eval_episodes"] == ZOO_DEFAULTS["eval_episodes"]
+
+
+def test_precedence_default_glob_exact(toy_dir: Path) -> None:
+    params, sources = resolve_hyperparams("tap", ["sb3tap/hopper/medium-v0"], config_dir=toy_dir)
+    # Among globs, fewer literal characters is less specific: "sb3tap/*" (7) before "*/hopper/*" (8).
+    assert sources == ["tap.yml:default", "tap.yml:sb3tap/*", "tap.yml:*/hopper/*", "tap.yml:sb3tap/hopper/medium-v0"]
+    assert params["horizon"] == 12  # the more specific glob wins
+    assert params["beam_width"] == 8  # kept from the less specific glob
+    assert params["batch_size"] == 32  # exact id wins
+    # nested mappings merge key by key
+    assert params["policy_kwargs"] == {"n_layer": 4, "n_embd": 256}
+
+
+def test_combined_datasets_key_is_most_specific(toy_dir: Path) -> None:
+    ids = ["sb3tap/hopper/medium-v0", "sb3tap/hopper/expert-v0"]
+    params, sources = resolve_hyperparams("tap", ids, config_dir=toy_dir)
+    assert sources[-1] == "tap.yml:sb3tap/hopper/medium-v0+sb3tap/hopper/expert-v0"
+    assert params["batch_size"] == 16
+
+
+def test_profile_over_base_and_params_last(toy_dir: Path) -> None:
+    params, sources = resolve_hyperparams(
+        "tap", ["sb3tap/hopper/medium-v0"], profile="tiny", overrides={"horizon": 3}, config_dir=toy_dir
+    )
+    assert sources[-4:] == [
+        "tap.yml:profiles.cpu.default",
+        "tap.yml:profiles.cpu.*/hopper/*",
+        "tap.yml:profiles.tiny.default",
+        "-params",
+    ]
+    assert params["n_timesteps"] == 10  # profile default beats the base
+    assert params["beam_width"] == 2  # profile glob
+    assert params["batch_size"] == 32  # untouched by the profile
+    assert params["policy_kwargs"] == {"n_layer": 1, "n_embd": 256}
+    assert params["horizon"] == 3
+
+
+def test_unknown_and_cyclic_profiles(toy_dir: Path) -> None:
+    with pytest.raises(ZooError, match=r"unknown profile 'cpuu'.*did you mean 'cpu'"):
+        resolve_hyperparams("tap", ["a/b/c-v0"], profile="cpuu", config_dir=toy_dir)
+    with pytest.raises(ZooError, match="extends itself"):
+        resolve_hyperparams("tap", ["a/b/c-v0"], profile="loop", config_dir=toy_dir)
+
+
+def test_matching_sections_ignores_profiles() -> None:
+    sections = {"default": {}, "profiles": {}, "*": {}, "a/b/c-v0": {}}
+    assert matching_sections(sections, ["a/b/c-v0"]) == ["default", "*", "a/b/c-v0"]
+
+
+def test_bad_yaml_reports_file(tmp_path: Path) -> None:
+    (tmp_path / "tap.yml").write_text("default: [unclosed\n")
+    with pytest.raises(ZooError, match="not valid YAML"):
+        resolve_hyperparams("tap", ["a/b/c-v0"], config_dir=tmp_path)
+    (tmp_path / "tap.yml").write_text("default: 3\n")
+    with pytest.raises(ZooError, match="must be a mapping"):
+        resolve_hyperparams("tap", ["a/b/c-v0"], config_dir=tmp_path)
+
+
+def test_yaml_reads_exponent_floats(tmp_path: Path) -> None:
+    path = tmp_path / "x.yml"
+    path.write_text("a: 1e-4\nb: 3\nc: 2.5e3\nd: 1e-4x\n")
+    assert load_yaml(path) == {"a": 1e-4, "b": 3, "c": 2500.0, "d": "1e-4x"}
+    assert yaml.safe_load("a: 1e-4") == {"a": "1e-4"}  # what plain YAML would give
+
+
+def test_parse_values() -> None:
+    assert parse_value("3") == 3
+    assert parse_value("1e-4") == 1e-4
+    assert parse_value("true") is True and parse_value("False") is False
+    assert parse_value("null") is None and parse_value("None") is None
+    assert parse_value("beam") == "beam"
+    assert parse_value("[64, 64]") == [64, 64]
+    assert parse_value("dict(n_layer=1, net_arch=[32])") == {"n_layer": 1, "net_arch": [32]}
+    assert parse_value("{n_layer: 2}") == {"n_layer": 2}
+    assert parse_value("nn.ReLU") == "nn.ReLU"
+    assert parse_value("-100") == -100
+
+
+def test_parse_params_nested_and_errors() -> None:
+    params = parse_params(["batch_size:32", "policy_kwargs:dict(n_layer=1)", "policy_kwargs.n_embd:32"])
+    assert params == {"batch_size": 32, "policy_kwargs": {"n_layer": 1, "n_embd": 32}}
+    for bad in ("batch_size:[1,", "policy_kwargs:dict(n_layer=1", "x:{a: 1"):
+        with pytest.raises(ZooError, match="does not parse"):
+            parse_params([bad])
+    for bad in ("batch_size", ":3", "1x:3"):
+        with pytest.raises(ZooError, match="not key:value"):
+            parse_params([bad])
+
+
+def test_check_hyperparams_names_unknown_keys() -> None:
+    tap = get_algo_class("tap")
+    check_hyperparams(tap, {**ZOO_DEFAULTS, "beam_width": 4, "mixed_precision": True, "policy_kwargs": {"n_layer": 1}})
+    with pytest.raises(ZooError, match=r"TAP does not take 'beam_widht' \(did you mean 'beam_width'\?\) \(from tap.yml"):
+        check_hyperparams(tap, {**ZOO_DEFAULTS, "beam_widht": 4}, ["tap.yml:default"])
+    with pytest.raises(ZooError, match=r"TAPPolicy does not take policy_kwargs key 'n_layers'.*'n_layer'"):
+        check_hyperparams(tap, {**ZOO_DEFAULTS, "policy_kwargs": {"n_layers": 1}})
+    with pytest.raises(ZooError, match="'seed' cannot be set in a hyper-parameter file"):
+        check_hyperparams(tap, {**ZOO_DEFAULTS, "seed": 1})
+    with pytest.raises(ZooError, match="has no policy 'CnnPolicy'"):
+        check_hyperparams(tap, {**ZOO_DEFAULTS, "policy": "CnnPolicy"})
+    # arguments of the base class, reached through **kwargs, are accepted
+    check_hyperparams(get_algo_class("iql"), {**ZOO_DEFAULTS, "mixed_precision": True, "expectile": 0.8})
+
+
+def test_constructor_kwargs_conversions() -> None:
+    from torch import nn
+
+    kwargs = constructor_kwargs(
+        {**ZOO_DEFAULTS, "learning_rate": "lin_1e-3", "policy_kwargs": {"activation_fn": "tanh", "net_arch": [8]}}
+    )
+    assert set(kwargs) == {"learning_rate", "policy_kwargs"}  # zoo keys removed
+    assert kwargs["policy_kwargs"]["activation_fn"] is nn.Tanh
+    assert kwargs["learning_rate"](0.5) == pytest.approx(5e-4)
+    with pytest.raises(ZooError, match="unknown activation_fn"):
+        constructor_kwargs({"policy_kwargs": {"activation_fn": "relux"}})
+
+
+SAMPLE_DATASETS = [
+    ["sb3tap/hopper/medium-v0"],
+    ["sb3tap/halfcheetah/medium-v0", "sb3tap/halfcheetah/expert-v0"],
+    ["D4RL/pen/human-v2"],
+    ["D4RL/antmaze/umaze-v1"],
+    ["quickstart/invertedpendulum/medium-v0"],
+]
+
+
+@pytest.mark.parametrize("algo", sorted(ALGOS))
+def test_shipped_configs_are_valid(algo: str) -> None:
+    """Every profile of every shipped file resolves to hyper-parameters the algorithm takes, for every domain."""
+    content = load_yaml(default_config_dir() / f"{algo}.yml")
+    cls = get_algo_class(algo)
+    for profile in [None, *content.get("profiles", {})]:
+        for ids in SAMPLE_DATASETS:
+            params, sources = resolve_hyperparams(algo, ids, profile)
+            check_hyperparams(cls, params, sources)
+            assert params["n_timesteps"] > 0
+
+
+def test_tap_domain_settings() -> None:
+    hopper, _ = resolve_hyperparams("tap", ["sb3tap/hopper/medium-v0"])
+    assert (hopper["horizon"], hopper["beam_width"], hopper["termination_penalty"], hopper["sequence_length"]) == (
+        15,
+        64,
+        -100,
+        24,
+    )
+    pen, _ = resolve_hyperparams("tap", ["D4RL/pen/human-v2"])
+    assert (pen["horizon"], pen["beam_width"], pen["termination_penalty"]) == (24, 256, None)
+    assert pen["policy_kwargs"]["n_layer"] == 3 and pen["policy_kwargs"]["n_embd"] == 256
+    maze, _ = resolve_hyperparams("tap", ["D4RL/antmaze/umaze-v1"])
+    assert maze["policy_kwargs"]["n_codes"] == 8192
+    assert (maze["discount"], maze["sequence_length"], maze["beam_width"]) == (0.998, 15, 2)
+    maze_cpu, _ = resolve_hyperparams("tap", ["D4RL/antmaze/umaze-v1"], "cpu")
+    assert maze_cpu["beam_width"] == 2  # the cpu profile keeps AntMaze's beam
+    cpu, _ = resolve_hyperparams("tap", ["sb3tap/hopper/medium-v0"], "cpu")
+    assert cpu["policy_kwargs"] == {"n_layer": 3, "n_head": 4, "n_embd": 128, "code_dim": 128, "n_codes": 512, "dropout": 0.1}
+    assert (cpu["batch_size"], cpu["mixed_precision"], cpu["n_timesteps"], cpu["prior_start"]) == (256, True, 6000, 0.6)
+    assert (cpu["beam_width"], cpu["expansion"], cpu["horizon"], cpu["eval_episodes"]) == (32, 4, 15, 10)

@@ -1,0 +1,192 @@
+"""Tests of ``sb3-tap sweep`` (runs, skip, resume, parallel jobs, results table) and ``sb3-tap plot``."""
+
+from __future__ import annotations
+
+import builtins
+import csv
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from sb3_tap.zoo.__main__ import main
+from sb3_tap.zoo.runs import RunDir
+from sb3_tap.zoo.sweep import flatten_params, load_sweep
+from sb3_tap.zoo.tables import ResultRow, dataset_labels, markdown_table
+
+TINY_TAP_PARAMS = {
+    "n_timesteps": 20,
+    "batch_size": 32,
+    "sequence_length": 12,
+    "horizon": 6,
+    "beam_width": 4,
+    "expansion": 2,
+    "policy_kwargs": {"n_layer": 1, "n_embd": 32, "n_codes": 16, "code_dim": 32},
+    "eval_freq": 10,
+    "checkpoint_freq": 10,
+}
+TINY_BASELINE_PARAMS = {"n_timesteps": 20, "eval_freq": 10, "checkpoint_freq": 10, "policy_kwargs": {"net_arch": [16]}}
+
+
+def write_sweep(path: Path, datasets: list[Any], algos: dict[str, Any], **extra: Any) -> Path:
+    content = {"name": "tiny", "log_folder": str(path.parent / "sweep_logs"), "datasets": datasets, "algos": algos, **extra}
+    path.write_text(yaml.safe_dump(content, sort_keys=False))
+    return path
+
+
+@pytest.fixture
+def two_datasets(tiny_dataset_id: str, make_dataset: Callable[..., str]) -> list[Any]:
+    return [tiny_dataset_id, [tiny_dataset_id, make_dataset("tiny-expert", seed=2)]]
+
+
+def test_sweep_table_and_resume(
+    two_datasets: list[Any], tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    sweep_file = write_sweep(
+        tmp_path / "sweep.yml",
+        two_datasets,
+        {"bc": {"seeds": [0, 1], "params": TINY_BASELINE_PARAMS}, "tap": {"params": TINY_TAP_PARAMS, "profile": "cpu"}},
+        seeds=[0],
+        params={"eval_episodes": 2, "n_envs": 2},
+    )
+    sweep = load_sweep(sweep_file)
+    assert [(run.algo, run.seed) for run in sweep.runs] == [("bc", 0), ("bc", 1), ("bc", 0), ("bc", 1), ("tap", 0), ("tap", 0)]
+
+    # Interrupt the sweep during its fourth run: three finished runs must survive, with their results.
+    import sb3_tap.zoo.train as train_module
+
+    original, calls = train_module.train, []
+
+    def interrupted(options: Any) -> Any:
+        calls.append(options.run_dir)
+        if len(calls) == 4:
+            raise KeyboardInterrupt
+        return original(options)
+
+    with monkeypatch.context() as patch:
+        patch.setattr(train_module, "train", interrupted)
+        assert main(["sweep", str(sweep_file)]) == 130
+    with open(sweep.results_csv) as handle:
+        assert len(list(csv.DictReader(handle))) == 3
+    finished = {run.run_dir: RunDir(run.run_dir).result_file.stat().st_mtime_ns for run in sweep.runs[:3]}
+
+    capsys.readouterr()
+    assert main(["sweep", str(sweep_file)]) == 0
+    out = capsys.readouterr().out
+    assert "6 runs, 3 already finished" in out
+    for run_dir, mtime in finished.items():
+        assert RunDir(run_dir).result_file.stat().st_mtime_ns == mtime  # not redone
+    with open(sweep.results_csv) as handle:
+        rows = list(csv.DictReader(handle))
+    assert len(rows) == 6 and {row["algo"] for row in rows} == {"bc", "tap"}
+
+    table = sweep.table_md.read_text()
+    lines = table.splitlines()
+    assert lines[2] == "| Dataset | Environment | BC | TAP |"
+    assert lines[4].startswith("| Tiny | InvertedPendulum | ") and lines[5].startswith(
+        "| Tiny-Tiny-Expert | InvertedPendulum |"
+    )
+    assert lines[6].startswith("| **Mean** | | ")
+    assert " ± " in lines[4].split("|")[3]  # BC: two seeds -> mean ± s.e.
+    assert " ± " not in lines[4].split("|")[4]  # TAP: one seed -> mean only
+    assert "6 of 6 runs finished." in table
+
+    # --report-only rebuilds the table without training; --dry-run lists the runs
+    assert main(["sweep", str(sweep_file), "--report-only"]) == 0
+    capsys.readouterr()
+    assert main(["sweep", str(sweep_file), "--dry-run"]) == 0
+    assert capsys.readouterr().out.count("done ") == 6
+
+    # plots of the sweep: learning curves and the bar chart
+    capsys.readouterr()
+    assert main(["plot", "--sweep", str(sweep_file), "--output", str(tmp_path / "plots")]) == 0
+    for name in ("learning_curves.png", "scores.png"):
+        data = (tmp_path / "plots" / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
+
+
+def test_sweep_parallel_jobs(tiny_dataset_id: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    sweep_file = write_sweep(
+        tmp_path / "sweep.yml",
+        [tiny_dataset_id],
+        {"bc": {"seeds": [0, 1]}},
+        params={**TINY_BASELINE_PARAMS, "eval_episodes": 1},
+    )
+    assert main(["sweep", str(sweep_file), "--jobs", "2"]) == 0
+    sweep = load_sweep(sweep_file)
+    assert all(RunDir(run.run_dir).is_complete() for run in sweep.runs)
+    logs = sorted(path.name for path in (sweep.log_folder / "logs").iterdir())
+    assert logs == ["bc_test-invertedpendulum-tiny-v0_seed0.log", "bc_test-invertedpendulum-tiny-v0_seed1.log"]
+    with open(sweep.results_csv) as handle:
+        assert len(list(csv.DictReader(handle))) == 2
+
+
+def bad_sweep(capsys: pytest.CaptureFixture[str], path: Path) -> str:
+    capsys.readouterr()
+    assert main(["sweep", str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err
+    return err
+
+
+def test_sweep_bad_input(tiny_dataset_id: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "sweep.yml"
+    write_sweep(path, [tiny_dataset_id], {"bc": {}}, seed=[0])
+    assert "unknown key 'seed'" in bad_sweep(capsys, path) and "did you mean 'seeds'" in bad_sweep(capsys, path)
+    write_sweep(path, [tiny_dataset_id], {"bcc": {}})
+    assert "unknown algorithm 'bcc' (did you mean 'bc'?)" in bad_sweep(capsys, path)
+    write_sweep(path, [tiny_dataset_id + "x"], {"bc": {}})
+    assert "unknown dataset" in bad_sweep(capsys, path)
+    write_sweep(path, [tiny_dataset_id], {"bc": {"params": {"learning_rat": 0.1}}})
+    err = bad_sweep(capsys, path)
+    assert "sweep run bc on" in err and "'learning_rat' (did you mean 'learning_rate'?)" in err
+    write_sweep(path, [tiny_dataset_id], {"bc": {"seeds": "zero"}})
+    assert "seeds of algos.bc must be an integer" in bad_sweep(capsys, path)
+    assert "file not found" in bad_sweep(capsys, tmp_path / "missing.yml")
+    assert not (tmp_path / "sweep_logs").exists()  # nothing ran
+
+
+def test_plot_needs_matplotlib(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    real_import = builtins.__import__
+
+    def no_matplotlib(name: str, *args: Any, **kwargs: Any) -> Any:
+        if name == "matplotlib" or name.startswith("matplotlib."):
+            raise ImportError("No module named 'matplotlib'")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_matplotlib)
+    assert main(["plot", "--log-folder", str(tmp_path)]) == 2
+    assert "plotting needs matplotlib: pip install" in capsys.readouterr().err
+    monkeypatch.undo()
+    assert main(["plot", "--log-folder", str(tmp_path)]) == 2
+    assert "nothing to plot" in capsys.readouterr().err
+
+
+def test_labels_and_table_layout() -> None:
+    assert dataset_labels(["sb3tap/hopper/medium-v0", "sb3tap/hopper/expert-v0"]) == ("Medium-Expert", "Hopper")
+    assert dataset_labels(["sb3tap/halfcheetah/medium-replay-v0"]) == ("Medium-Replay", "HalfCheetah")
+
+    def row(algo: str, dataset: str, seed: int, score: float) -> ResultRow:
+        return ResultRow(algo, dataset, "Hopper", "x", seed, 10, score, 1.0, 1.0, 1.0, 10, 1.0, "d")
+
+    rows = [
+        row("tap", "Medium", 0, 50.0),
+        row("tap", "Medium", 1, 60.0),
+        row("bc", "Medium", 0, 40.0),
+        row("bc", "Expert", 0, 90),
+    ]
+    table = markdown_table(rows, [("Medium", "Hopper"), ("Expert", "Hopper")], ["bc", "tap"]).splitlines()
+    assert table[0] == "| Dataset | Environment | BC | TAP |"
+    assert table[2] == "| Medium | Hopper | 40.0 | **55.0 ± 5.0** |"
+    assert table[3] == "| Expert | Hopper | **90.0** | — |"
+    assert table[4] == "| **Mean** | | 65.0 | 55.0 (1/2) |"
+    assert "seeds: BC 1, TAP 2" in table[6]
+
+
+def test_flatten_params_round_trip() -> None:
+    from sb3_tap.zoo.config import parse_params
+
+    params = {"batch_size": 32, "planner": "beam", "termination_penalty": None, "policy_kwargs": {"net_arch": [16, 16]}}
+    assert parse_params(flatten_params(params)) == params

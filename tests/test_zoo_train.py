@@ -1,0 +1,227 @@
+"""End-to-end tests of ``sb3-tap train`` / ``evaluate`` (in-process ``main([...])``), resume, and bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+from stable_baselines3.common.callbacks import BaseCallback
+
+from sb3_tap.zoo.__main__ import main
+from sb3_tap.zoo.runs import RunDir, dataset_slug
+
+# TAP shrunk to a test size (and evaluated on 2 envs side by side).
+TINY_TAP = [
+    "n_timesteps:30",
+    "batch_size:32",
+    "sequence_length:12",
+    "horizon:6",
+    "beam_width:4",
+    "expansion:2",
+    "policy_kwargs:dict(n_layer=1, n_embd=32, n_codes=16, code_dim=32)",
+    "eval_episodes:2",
+    "n_envs:2",
+    "eval_freq:10",
+    "checkpoint_freq:10",
+    "log_interval:10",
+]
+
+
+def train_args(dataset_id: str, log_folder: Path, *extra: str, params: list[str] | None = None) -> list[str]:
+    return [
+        "train",
+        "--algo",
+        "tap",
+        "--dataset",
+        dataset_id,
+        "--profile",
+        "cpu",
+        "--seed",
+        "0",
+        "--log-folder",
+        str(log_folder),
+        "--no-progress",
+        "--verbose",
+        "0",
+        *extra,
+        "-params",
+        *(params if params is not None else TINY_TAP),
+    ]
+
+
+def scalar_tags(tensorboard_dir: Path) -> set[str]:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    tags: set[str] = set()
+    for events in tensorboard_dir.rglob("events.out.tfevents.*"):
+        accumulator = EventAccumulator(str(events))
+        accumulator.Reload()
+        tags |= set(accumulator.Tags()["scalars"])
+    return tags
+
+
+def test_train_then_evaluate(tiny_dataset_id: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(train_args(tiny_dataset_id, tmp_path)) == 0
+    slug = dataset_slug([tiny_dataset_id])
+    run = RunDir(tmp_path / "tap" / f"{slug}_1")
+    for name in (f"{slug}.zip", "best_model.zip", "evaluations.npz", "config.yml", "args.yml", "command.txt", "result.json"):
+        assert (run.path / name).is_file(), name
+    assert [step for step, _ in run.checkpoints()] == [20, 30]  # the last two are kept
+    config = yaml.safe_load(run.config_file.read_text())
+    assert config["beam_width"] == 4 and config["mixed_precision"] is True  # -params over the cpu profile
+    assert config["policy_kwargs"]["n_head"] == 4  # from the profile, merged with the -params policy_kwargs
+    args = yaml.safe_load(run.args_file.read_text())
+    assert args["algo"] == "tap" and args["datasets"] == [tiny_dataset_id] and args["seed"] == 0
+    assert "sb3-tap train --algo tap" in (run.path / "command.txt").read_text()
+    with np.load(run.evaluations_file) as data:
+        assert list(data["timesteps"]) == [10, 20, 30]
+        assert data["results"].shape == data["normalized_scores"].shape == (3, 2)
+    assert "eval/normalized_score" in scalar_tags(run.path / "tensorboard")
+    result = json.loads(run.result_file.read_text())
+    assert result["n_timesteps"] == 30 and result["final"]["timesteps"] == 30
+    assert np.isfinite(result["final"]["normalized_score"])
+
+    capsys.readouterr()
+    assert main(["evaluate", "--path", str(run.path), "--episodes", "3", "--n-envs", "2", "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "normalized score:" in out and "ms per predict call" in out and "episode length" in out
+    report = json.loads((run.path / "evaluation.json").read_text())
+    assert report["episodes"] == 3 and len(report["returns"]) == 3 and report["n_envs"] == 2
+    assert report["model"].endswith("best_model.zip")
+    assert report["latency_ms"]["per_env_median"] == pytest.approx(report["latency_ms"]["per_call_median"] / 2)
+
+    # rl-zoo numbering: the next run of the same algorithm and dataset gets the next index
+    assert main(train_args(tiny_dataset_id, tmp_path, params=[*TINY_TAP, "n_timesteps:5", "eval_episodes:0"])) == 0
+    assert RunDir(tmp_path / "tap" / f"{slug}_2").is_complete()
+
+
+def test_baseline_on_combined_datasets(make_dataset: Callable[..., str], tiny_dataset_id: str, tmp_path: Path) -> None:
+    other = make_dataset("tiny-b", seed=1)
+    args = ["train", "--algo", "bc", "--dataset", tiny_dataset_id, other, "--log-folder", str(tmp_path), "--no-progress"]
+    args += ["--verbose", "0", "-n", "20", "--eval-episodes", "1", "--eval-freq", "10"]
+    assert main(args) == 0
+    run = RunDir(tmp_path / "bc" / f"{dataset_slug([tiny_dataset_id, other])}_1")
+    assert run.path.name == "test-invertedpendulum-tiny-v0+tiny-b-v0_1"
+    assert json.loads(run.result_file.read_text())["datasets"] == [tiny_dataset_id, other]
+
+
+class InterruptAt(BaseCallback):
+    """Raise KeyboardInterrupt at an update (what Ctrl-C or a killed job does to a run)."""
+
+    def __init__(self, at: int) -> None:
+        super().__init__()
+        self.at = at
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self.at:
+            raise KeyboardInterrupt
+        return True
+
+
+def interrupt_training(monkeypatch: pytest.MonkeyPatch, at: int) -> None:
+    import sb3_tap.zoo.train as train_module
+
+    original = train_module._callbacks
+
+    def with_interrupt(*args: Any) -> tuple[list[Any], Any]:
+        callbacks, evaluation = original(*args)
+        return [*callbacks, InterruptAt(at)], evaluation
+
+    monkeypatch.setattr(train_module, "_callbacks", with_interrupt)
+
+
+@pytest.mark.parametrize("how", ["resume", "run-dir"])
+def test_resume_after_interruption(tiny_dataset_id: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, how: str) -> None:
+    run_dir = tmp_path / "run"
+    with monkeypatch.context() as patch:
+        interrupt_training(patch, at=20)
+        assert main(train_args(tiny_dataset_id, tmp_path, "--run-dir", str(run_dir))) == 130
+    run = RunDir(run_dir)
+    assert not run.is_complete() and [step for step, _ in run.checkpoints()] == [10, 20]
+    with np.load(run.evaluations_file) as data:
+        assert list(data["timesteps"]) == [10, 20]
+        before = data["results"].copy()
+
+    again = (
+        ["train", "--resume", str(run_dir)]
+        if how == "resume"
+        else train_args(tiny_dataset_id, tmp_path, "--run-dir", str(run_dir))
+    )
+    assert main([*again, "--no-progress", "--verbose", "0"] if how == "resume" else again) == 0
+    result = json.loads(run.result_file.read_text())
+    assert result["n_timesteps"] == 30
+    assert result["session_updates"] == 10  # only the updates after the checkpoint were done again
+    with np.load(run.evaluations_file) as data:
+        assert list(data["timesteps"]) == [10, 20, 30]
+        np.testing.assert_array_equal(data["results"][:2], before)  # earlier evaluations kept
+    assert len((run_dir / "command.txt").read_text().splitlines()) == 2
+    tensorboard_runs = list((run_dir / "tensorboard").iterdir())
+    assert [path.name for path in tensorboard_runs] == ["tap_1"]  # the resumed session logs into the same run
+
+    # a complete run is left alone
+    assert main(["train", "--resume", str(run_dir), "--verbose", "0"]) == 0
+    assert json.loads(run.result_file.read_text()) == result
+
+
+def bad(capsys: pytest.CaptureFixture[str], argv: list[str]) -> str:
+    """Run ``main`` expecting exit code 2 and a one-line error without traceback; returns the line."""
+    capsys.readouterr()
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "Traceback" not in err
+    assert len(err.splitlines()) == 1, err
+    assert err.startswith("sb3-tap: error: ")
+    return err
+
+
+def test_bad_input(tiny_dataset_id: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    base = ["train", "--dataset", tiny_dataset_id, "--log-folder", str(tmp_path), "--no-progress"]
+    assert "unknown algorithm 'tapp' (did you mean 'tap'?)" in bad(capsys, [*base, "--algo", "tapp"])
+    assert "--algo is required" in bad(capsys, [*base])
+    wrong_id = tiny_dataset_id.replace("tiny", "tinny")
+    err = bad(capsys, ["train", "--algo", "bc", "--dataset", wrong_id, "--log-folder", str(tmp_path)])
+    assert f"unknown dataset {wrong_id!r} (did you mean {tiny_dataset_id!r}?)" in err
+    err = bad(capsys, [*base, "--algo", "tap", "-params", "beam_widht:4"])
+    assert "TAP does not take 'beam_widht' (did you mean 'beam_width'?)" in err
+    err = bad(capsys, [*base, "--algo", "tap", "-params", "policy_kwargs.n_layers:1"])
+    assert "policy_kwargs key 'n_layers'" in err
+    assert "does not parse" in bad(capsys, [*base, "--algo", "tap", "-params", "batch_size:[1,"])
+    assert "is not key:value" in bad(capsys, [*base, "--algo", "tap", "-params", "batch_size"])
+    assert "unknown profile 'gpu'" in bad(capsys, [*base, "--algo", "tap", "--profile", "gpu"])
+    err = bad(capsys, [*base, "--algo", "tap", "-params", *TINY_TAP, "sequence_length:13"])
+    assert "cannot build TAP" in err and "sequence_length" in err
+    assert not (tmp_path / "tap").exists()  # nothing was written for bad input
+
+    # a YAML file with a key the algorithm does not take names the key and the file section
+    (tmp_path / "conf").mkdir()
+    (tmp_path / "conf" / "bc.yml").write_text("default:\n  n_timesteps: 5\n  learning_rat: 0.1\n")
+    err = bad(capsys, [*base, "--algo", "bc", "--conf-dir", str(tmp_path / "conf")])
+    assert "BC does not take 'learning_rat' (did you mean 'learning_rate'?)" in err and "bc.yml:default" in err
+
+    # directories that are not runs
+    (tmp_path / "empty").mkdir()
+    assert "is not a run directory" in bad(capsys, ["evaluate", "--path", str(tmp_path / "empty")])
+    assert "run directory not found" in bad(capsys, ["evaluate", "--path", str(tmp_path / "missing")])
+    assert "is not a run directory" in bad(capsys, ["train", "--resume", str(tmp_path / "empty")])
+
+
+def test_console_script_exit_code(tmp_path: Path) -> None:
+    """The installed entry point (here ``python -m sb3_tap.zoo``) exits with 2 and one line for bad input."""
+    process = subprocess.run(
+        [sys.executable, "-m", "sb3_tap.zoo", "train", "--algo", "iqll", "--dataset", "x/y/z-v0"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert process.returncode == 2
+    assert (
+        process.stderr.strip()
+        == "sb3-tap: error: unknown algorithm 'iqll' (did you mean 'iql'?); known: tap, bc, iql, cql, td3bc, tt"
+    )
