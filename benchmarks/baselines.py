@@ -55,6 +55,7 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "IQL": {"reward_scaling": "locomotion"},
     "CQL": {"mixed_precision": True},
 }
+NOTES_MARKER = "<!-- notes: kept when the tables above are regenerated -->"
 FIELDS = [
     "dataset",
     "algorithm",
@@ -131,7 +132,23 @@ def write_markdown(rows: list[dict[str, str]], path: Path, threads: int) -> None
         )
     total = sum(float(row["train_wall_s"]) + float(row["eval_wall_s"]) for row in rows)
     lines += ["", f"Total wall time of these runs (training + evaluation): {total / 60:.1f} min.", ""]
-    path.write_text("\n".join(lines))
+    curve = read_rows(path.parent / "baselines_curve.csv")
+    if curve:
+        lines += [
+            "## Learning curve (`--curve`: one run, evaluated during training)",
+            "",
+            "| dataset | algorithm | gradient steps | wall (s) | return | score |",
+            "|---|---|---|---|---|---|",
+        ]
+        lines += [
+            f"| {row['dataset']} | {row['algorithm']} | {int(row['gradient_steps']):,} | {float(row['wall_s']):.0f} | "
+            f"{float(row['return_mean']):.0f} | {float(row['score_mean']):.1f} +- {float(row['score_se']):.1f} |"
+            for row in curve
+        ]
+        lines.append("")
+    # Hand-written notes below the marker survive a regeneration of the tables.
+    notes = path.read_text().split(NOTES_MARKER, 1)[1] if path.exists() and NOTES_MARKER in path.read_text() else "\n"
+    path.write_text("\n".join(lines) + "\n" + NOTES_MARKER + notes)
 
 
 def last_metrics(log_dir: Path) -> dict[str, float]:
@@ -234,6 +251,7 @@ def learning_curve(args: argparse.Namespace, steps: dict[str, int]) -> None:
     print(f"=== curve of {name} on {dataset}: {steps[name]} steps, evaluated every {args.curve}", flush=True)
     callback = CurveCallback(dataset, args.curve, args.eval_episodes, args.seed, path, name)
     model.learn(steps[name], callback=callback, log_interval=args.log_interval)
+    write_markdown(read_rows(Path(args.results_dir) / "baselines.csv"), Path(args.results_dir) / "baselines.md", args.threads)
 
 
 def calibrate(args: argparse.Namespace) -> None:
