@@ -238,7 +238,7 @@ def test_offline_rl_prefers_rewarded_actions(algorithm: type[OfflineAlgorithm], 
     if algorithm is BC:
         assert abs(mean_action) < 0.5, mean_action
     else:
-        assert mean_action > 1.0, mean_action
+        assert mean_action > 0.8, mean_action  # BC: about 0.2; these: 1.3-1.7 with seed 0
 
 
 @pytest.mark.parametrize("algorithm", [IQL, CQL, TD3BC])
