@@ -15,10 +15,11 @@ default:
   log_interval: 5000
 
 profiles:
-  # ~20 minutes of training with one torch thread on the shared 2-core machine (236 updates/s measured on hopper).
+  # ~22 minutes of training with one torch thread on the shared 2-core machine: 193-236 updates/s measured on
+  # sb3tap/hopper/medium-v0 (load 3-4 on 2 cores).
   cpu:
     default:
-      n_timesteps: 300000
-      eval_freq: 30000
-      checkpoint_freq: 30000
+      n_timesteps: 250000
+      eval_freq: 25000
+      checkpoint_freq: 25000
       log_interval: 5000

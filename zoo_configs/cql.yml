@@ -36,13 +36,14 @@ default: &locomotion
 "D4RL/relocate/*": *lagrange
 
 profiles:
-  # CQL is the slowest baseline (31 critic evaluations per state): ~25 minutes with one torch thread at the
-  # measured rate with bfloat16 autocast on the shared 2-core machine; the BC warm start keeps its 4% share.
+  # CQL is the slowest baseline (31 critic evaluations per state): 4.6 updates/s in float32, 8.6-12.7 with bfloat16
+  # autocast, one torch thread on sb3tap/hopper/medium-v0 (load 3-4 on 2 cores): ~25 minutes. The BC warm start keeps
+  # its 4% share of the run.
   cpu:
     default:
-      n_timesteps: 10000
+      n_timesteps: 12000
       mixed_precision: true
-      policy_bc_steps: 400
-      eval_freq: 1000
-      checkpoint_freq: 1000
+      policy_bc_steps: 480
+      eval_freq: 1200
+      checkpoint_freq: 1200
       log_interval: 200

@@ -38,10 +38,11 @@ default: &locomotion
   reward_scaling: null
 
 profiles:
-  # ~25 minutes of training with one torch thread on the shared 2-core machine (38 updates/s measured on hopper).
+  # ~25 minutes of training with one torch thread on the shared 2-core machine: 31-38 updates/s measured on
+  # sb3tap/hopper/medium-v0 (load 3-4 on 2 cores).
   cpu:
     default:
-      n_timesteps: 50000
+      n_timesteps: 45000
       eval_freq: 5000
       checkpoint_freq: 5000
       log_interval: 1000

@@ -70,8 +70,9 @@ default: &locomotion
     n_codes: 8192
 
 profiles:
-  # ~30-minute-class runs on 2 CPU cores (one torch thread per run). The TAP engineer tunes these numbers: they are
-  # all here. Measured with one thread on the shared 2-core machine (load ~4): see the zoo's README section.
+  # Meant for ~30-minute runs on 2 CPU cores (one torch thread per run); provisional numbers, tuned by the TAP
+  # engineer: they are all here. Measured with one thread on sb3tap/hopper/medium-v0 (load 3-4 on 2 cores): 0.9 VQ-VAE
+  # updates/s (6000 updates: ~1.9 h) and 0.56 s per planning step for 10 envs (one evaluation: up to ~9 min).
   cpu:
     default:
       n_timesteps: 6000

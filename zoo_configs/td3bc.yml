@@ -21,10 +21,11 @@ default:
   log_interval: 5000
 
 profiles:
-  # ~20 minutes of training with one torch thread on the shared 2-core machine (84 updates/s measured on hopper).
+  # ~25 minutes of training with one torch thread on the shared 2-core machine: 56-84 updates/s measured on
+  # sb3tap/hopper/medium-v0 (load 3-4 on 2 cores).
   cpu:
     default:
-      n_timesteps: 100000
-      eval_freq: 10000
-      checkpoint_freq: 10000
+      n_timesteps: 80000
+      eval_freq: 8000
+      checkpoint_freq: 8000
       log_interval: 2000
