@@ -28,6 +28,7 @@ from minari import MinariDataset
 from stable_baselines3.common import utils
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ProgressBarCallback
+from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.vec_env import VecEnv
 
@@ -173,10 +174,11 @@ class OfflineAlgorithm(BaseAlgorithm):
         return self.env
 
     def make_eval_env(self) -> GymEnv:
-        """A fresh evaluation env recovered from the dataset's spec (for ``EvalCallback`` / ``evaluate_policy``)."""
+        """A fresh evaluation env recovered from the dataset's spec, in a ``Monitor`` (for ``EvalCallback`` /
+        ``evaluate_policy``, which report the true episode returns through it)."""
         if not self.dataset_ids:
             raise ValueError("no dataset id is known to recover an evaluation env from; pass an env explicitly")
-        return recover_eval_env(self.dataset_ids)
+        return Monitor(recover_eval_env(self.dataset_ids))
 
     # ----------------------------------------------------------------------------------------------------------------
     # What subclasses supply
