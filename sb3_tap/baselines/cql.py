@@ -183,10 +183,6 @@ class CQL(TransitionOfflineAlgorithm):
         action_dim = int(self.action_space.shape[0])
         self._target_entropy = -float(action_dim) if self.target_entropy == "auto" else float(self.target_entropy)
 
-    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        optimizers = ["actor_optimizer", "critic_optimizer", "ent_coef_optimizer", "alpha_prime_optimizer"]
-        return ["policy", *(f"policy.{name}" for name in optimizers)], []
-
     def _conservative_logsumexp(
         self, q_sampled: torch.Tensor, q_data: torch.Tensor, log_densities: torch.Tensor
     ) -> torch.Tensor:

@@ -187,9 +187,6 @@ class IQL(TransitionOfflineAlgorithm):
         kwargs = {"actor_learning_rate": self.actor_learning_rate, **self.policy_kwargs}
         return self.policy_class(self.observation_space, self.action_space, self.lr_schedule, **kwargs)
 
-    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        return ["policy", "policy.actor_optimizer", "policy.critic_optimizer", "policy.value_optimizer"], []
-
     def _reward_scale(self, episodes: EpisodeData) -> float:
         if self.reward_scaling is None:
             scale = 1.0

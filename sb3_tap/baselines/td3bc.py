@@ -114,9 +114,6 @@ class TD3BC(TransitionOfflineAlgorithm):
         self._actor_metrics: dict[str, torch.Tensor | float] = {}
         super().__init__(policy, dataset, learning_rate=learning_rate, batch_size=batch_size, **kwargs)
 
-    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        return ["policy", "policy.actor_optimizer", "policy.critic_optimizer"], []
-
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_actor_metrics"]
 
