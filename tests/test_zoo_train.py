@@ -138,7 +138,9 @@ def interrupt_training(monkeypatch: pytest.MonkeyPatch, at: int) -> None:
 
 
 @pytest.mark.parametrize("how", ["resume", "run-dir"])
-def test_resume_after_interruption(tiny_dataset_id: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, how: str) -> None:
+def test_resume_after_interruption(
+    tiny_dataset_id: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], how: str
+) -> None:
     run_dir = tmp_path / "run"
     with monkeypatch.context() as patch:
         interrupt_training(patch, at=20)
@@ -148,6 +150,9 @@ def test_resume_after_interruption(tiny_dataset_id: str, tmp_path: Path, monkeyp
     with np.load(run.evaluations_file) as data:
         assert list(data["timesteps"]) == [10, 20]
         before = data["results"].copy()
+    capsys.readouterr()
+    assert main(["train", "--resume", str(run_dir), "-n", "50"]) == 2
+    assert "cannot be combined with n_timesteps" in capsys.readouterr().err
 
     again = (
         ["train", "--resume", str(run_dir)]
@@ -155,6 +160,7 @@ def test_resume_after_interruption(tiny_dataset_id: str, tmp_path: Path, monkeyp
         else train_args(tiny_dataset_id, tmp_path, "--run-dir", str(run_dir))
     )
     assert main([*again, "--no-progress", "--verbose", "0"] if how == "resume" else again) == 0
+    assert "warning" not in capsys.readouterr().err  # same command, same hyper-parameters
     result = json.loads(run.result_file.read_text())
     assert result["n_timesteps"] == 30
     assert result["session_updates"] == 10  # only the updates after the checkpoint were done again

@@ -38,7 +38,7 @@ def wrapper_specs(spec: Any) -> list[tuple[type, dict[str, Any]]]:
     if spec is None:
         return []
     items = spec if isinstance(spec, list) else [spec]
-    parsed = []
+    parsed: list[tuple[type, dict[str, Any]]] = []
     for item in items:
         if isinstance(item, str):
             parsed.append((_import_wrapper(item), {}))

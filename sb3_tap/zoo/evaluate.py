@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -111,7 +112,7 @@ def evaluate(
 
     if threads > 0:
         torch.set_num_threads(threads)
-    run = RunDir(path).require_run()
+    run = RunDir(Path(path)).require_run()
     args, config = run.args(), run.config()
     datasets = list(args["datasets"])
     slug = dataset_slug(datasets)

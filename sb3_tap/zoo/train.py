@@ -173,6 +173,21 @@ def _plan_new(options: TrainOptions) -> _Plan:
     return _Plan(RunDir(path), algo, datasets, seed, hyperparams, sources)
 
 
+def _warn_if_config_changed(plan: _Plan, options: TrainOptions) -> None:
+    """On an automatic resume, say so when the files / options now resolve to other hyper-parameters."""
+    try:
+        current, _ = resolve_hyperparams(plan.algo, plan.datasets, options.profile, _overrides(options), options.config_dir)
+    except ZooError:
+        current = None
+    if current is not None and _plain(current) != _plain(plan.hyperparams):
+        changed = sorted(key for key in {*current, *plan.hyperparams} if current.get(key) != plan.hyperparams.get(key))
+        print(
+            f"warning: {plan.run.path} continues with its saved config.yml; the options now give other values for "
+            f"{', '.join(changed)}",
+            file=sys.stderr,
+        )
+
+
 def plan_run(options: TrainOptions) -> _Plan:
     """Decide the run directory and whether this call starts, resumes or skips a run (checks all inputs first).
 
@@ -180,9 +195,17 @@ def plan_run(options: TrainOptions) -> _Plan:
     :raises ZooError: for bad input
     """
     if options.resume:
+        given = {name: getattr(options, name) for name in ("profile", "n_timesteps", "eval_freq", "eval_episodes", "params")}
+        changes = [name for name, value in given.items() if value is not None and value != []]
+        if changes:
+            raise ZooError(
+                f"--resume continues with the run's saved config.yml; it cannot be combined with {', '.join(changes)}"
+            )
         plan = _plan_existing(RunDir(Path(options.resume)).require_run(), options)
     elif options.run_dir and RunDir(Path(options.run_dir)).is_run():
         plan = _plan_existing(RunDir(Path(options.run_dir)), options)
+        if not plan.complete:
+            _warn_if_config_changed(plan, options)
     else:
         plan = _plan_new(options)
     if not plan.complete:
