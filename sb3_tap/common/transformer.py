@@ -10,6 +10,7 @@ earlier positions, so a planner can feed only the new tokens and attend to the c
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import torch
@@ -46,7 +47,14 @@ class KVCache:
 
     Each layer's keys/values are one contiguous ``(batch, heads, length, head_dim)`` tensor, grown by concatenation:
     a beam search reorders the cache after every step, and a contiguous gather along the batch axis is several times
-    cheaper than gathering from a strided, preallocated buffer (measured, benchmarks/NOTES.md).
+    cheaper than gathering from a strided, preallocated buffer (measured, benchmarks/NOTES.md). In CPU inference they
+    are stored in (at least) float32, which is what the attention computes in (see :func:`_cpu_inference_attention`).
+
+    A beam search that extends every cached sequence in several ways can :meth:`branch` the cache instead of repeating
+    it: the next forward's rows are then ``group_size`` children per cached sequence, which attend to their parent's
+    keys/values in place, and :meth:`commit` keeps the chosen children. That copies each surviving prefix once instead
+    of copying every prefix ``group_size`` times and then dropping most of the copies, and the children of one parent
+    share one attention matrix product.
 
     :param n_layer: number of layers to cache
     :param max_length: capacity in positions
@@ -57,16 +65,38 @@ class KVCache:
         self.values: list[torch.Tensor | None] = [None] * n_layer
         self.length = 0
         self.max_length = max_length
+        self.branched = False  # between branch() and commit()
+        self.group_size = 1
+        self._child_keys: list[torch.Tensor | None] = [None] * n_layer  # (children, time, heads, head_dim) views
+        self._child_values: list[torch.Tensor | None] = [None] * n_layer
+        self._branch_length = 0  # cached positions when the cache was branched
+
+    @property
+    def batch_size(self) -> int:
+        return 0 if self.keys[0] is None else self.keys[0].shape[0]
+
+    def _check_capacity(self, n_new: int) -> None:
+        if self.length + n_new > self.max_length:
+            raise ValueError(f"KV cache overflow: {self.length + n_new} positions requested, capacity is {self.max_length}")
+
+    @staticmethod
+    def _storage_dtype(x: torch.Tensor) -> torch.dtype:
+        if x.device.type == "cpu" and not torch.is_grad_enabled():
+            return torch.promote_types(x.dtype, torch.float32)
+        return x.dtype
 
     def append(self, layer: int, k: torch.Tensor, v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Store the new keys/values of ``layer`` after the cached ones; return all keys/values so far."""
-        if self.length + k.shape[2] > self.max_length:
-            raise ValueError(
-                f"KV cache overflow: {self.length + k.shape[2]} positions requested, capacity is {self.max_length}"
-            )
+        if self.branched:
+            raise RuntimeError("the cache is branched: commit() the children before feeding more tokens")
+        self._check_capacity(k.shape[2])
         past_k, past_v = self.keys[layer], self.values[layer]
         if past_k is not None and past_v is not None:
-            k, v = torch.cat([past_k, k], dim=2), torch.cat([past_v, v], dim=2)
+            k, v = torch.cat([past_k, k], dim=2), torch.cat([past_v, v], dim=2)  # cat promotes to the cache's dtype
+        else:
+            dtype = self._storage_dtype(k)
+            k = k.to(dtype, memory_format=torch.contiguous_format)
+            v = v.to(dtype, memory_format=torch.contiguous_format)
         self.keys[layer], self.values[layer] = k, v
         return k, v
 
@@ -79,33 +109,144 @@ class KVCache:
 
         The batch size may change (``len(index)`` sequences afterwards).
         """
+        if self.branched:
+            raise RuntimeError("the cache is branched: use commit(index) to select children")
         self.keys = [None if k is None else k.index_select(0, index) for k in self.keys]
         self.values = [None if v is None else v.index_select(0, index) for v in self.values]
 
+    def branch(self, group_size: int) -> None:
+        """Let the next forward (one forward) extend each cached sequence in ``group_size`` ways without copying it.
+
+        Rows ``i * group_size`` to ``(i + 1) * group_size - 1`` of that forward continue cached sequence ``i``.
+        """
+        if self.length == 0 or self.keys[0] is None:
+            raise ValueError("only a non-empty cache can be branched")
+        if self.branched:
+            raise RuntimeError("the cache is already branched")
+        if group_size < 1:
+            raise ValueError(f"group_size must be positive, got {group_size}")
+        self.branched, self.group_size, self._branch_length = True, group_size, self.length
+
+    def append_children(self, layer: int, k: torch.Tensor, v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Hold a branched forward's new keys/values ``(children, time, heads, head_dim)`` of ``layer`` until commit.
+
+        :return: per parent, its cached keys/values followed by all its children's new ones, side by side:
+            ``(parents, heads, past + group_size * time, head_dim)`` (the mask of :func:`_attention_masks` with
+            ``group=group_size`` keeps every child to its own new positions)
+        """
+        if not self.branched or self.length != self._branch_length:
+            raise RuntimeError("append_children needs a freshly branched cache (one forward per branch)")
+        children, time, heads, head_dim = k.shape
+        parents, group = self.batch_size, self.group_size
+        if parents * group != children:
+            raise ValueError(f"expected {parents} * {group} rows for the branched cache, got {children}")
+        self._check_capacity(time)
+        self._child_keys[layer], self._child_values[layer] = k, v
+        past_k, past_v = self.keys[layer], self.values[layer]
+        assert past_k is not None and past_v is not None
+        grouped_k = k.reshape(parents, group * time, heads, head_dim).transpose(1, 2)
+        grouped_v = v.reshape(parents, group * time, heads, head_dim).transpose(1, 2)
+        return torch.cat([past_k, grouped_k], dim=2), torch.cat([past_v, grouped_v], dim=2)
+
+    def commit(self, index: torch.Tensor) -> None:
+        """End a branch: keep the children ``index`` (rows of the branched forward), each as its parent's cached
+        positions followed by its own new ones."""
+        if not self.branched:
+            raise RuntimeError("commit() needs a branched cache")
+        parents = torch.div(index, self.group_size, rounding_mode="floor")
+        for layer, (k, v) in enumerate(zip(self.keys, self.values, strict=True)):
+            child_k, child_v = self._child_keys[layer], self._child_values[layer]
+            assert k is not None and v is not None and child_k is not None and child_v is not None
+            self.keys[layer] = torch.cat([k.index_select(0, parents), child_k.index_select(0, index).transpose(1, 2)], 2)
+            self.values[layer] = torch.cat([v.index_select(0, parents), child_v.index_select(0, index).transpose(1, 2)], 2)
+        self.branched, self.group_size = False, 1
+        self._child_keys = [None] * len(self.keys)
+        self._child_values = [None] * len(self.values)
+
+
+# Above this many keys the fused CPU kernel is as fast as the plain matmuls for float32 inference (long
+# Trajectory-Transformer windows); below it, its per-call cost dominates (measured in benchmarks/NOTES.md).
+FUSED_MIN_KEYS = 64
+# torch's CPU softmax over a last dimension shorter than this takes a slow path (7x slower at 15 than at 24 keys).
+_SOFTMAX_MIN_KEYS = 16
+
+
+@functools.lru_cache(maxsize=512)
+def _attention_masks(queries: int, keys: int, group: int, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    """Causal masks for ``queries`` new positions after ``keys - queries`` cached ones: (allowed, additive float32).
+
+    With ``group > 1`` the queries and the new keys are ``group`` sequences of ``queries // group`` positions side by
+    side (a branched cache): each sees every cached position and its own new positions up to itself.
+    """
+    time, past = queries // group, keys - queries
+    child = torch.arange(queries, device=device) // time
+    position = torch.arange(queries, device=device) % time
+    own = (child[:, None] == child[None, :]) & (position[None, :] <= position[:, None])
+    allowed = torch.cat([torch.ones(queries, past, dtype=torch.bool, device=device), own], dim=1)
+    return allowed, torch.zeros(queries, keys, device=device).masked_fill_(~allowed, float("-inf"))
+
+
+def _contiguous_as(x: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
+    """``x`` as a contiguous tensor of at least ``dtype``'s precision, with at most one copy (conversion and layout)."""
+    dtype = torch.promote_types(x.dtype, dtype) if dtype == torch.float32 else dtype
+    if x.dtype == dtype:
+        return x.contiguous()
+    return x.to(dtype, memory_format=torch.contiguous_format)
+
+
+def _cpu_inference_attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, bias: torch.Tensor | None) -> torch.Tensor:
+    """Attention for CPU inference, in float32 whatever the inputs' dtype; returns float32 (..., queries, head_dim).
+
+    Three batched float32 matmuls with the scale and the mask folded into the first (``baddbmm``), and the softmax in
+    float32: in bfloat16 the small batched matmuls are no faster, and a broadcasting subtract or a softmax over a few
+    dozen keys is 5-10x slower than in float32 (measured in benchmarks/NOTES.md); float32 scores are also more
+    accurate (SDPA's bfloat16 kernels accumulate in float32 too).
+    """
+    *batch, queries, head_dim = q.shape
+    keys = k.shape[-2]
+    q, k, v = (_contiguous_as(t, torch.float32).view(-1, t.shape[-2], head_dim) for t in (q, k, v))
+    scale = head_dim**-0.5
+    if bias is None:
+        scores = torch.bmm(q, k.transpose(1, 2)).mul_(scale)
+    else:
+        scores = torch.baddbmm(bias.to(q.dtype), q, k.transpose(1, 2), alpha=scale)
+    if keys >= _SOFTMAX_MIN_KEYS:
+        weights = scores.softmax(dim=-1)
+    else:  # the max/exp/sum the softmax stands for, in place (nothing else holds the scores)
+        scores.sub_(scores.amax(dim=-1, keepdim=True)).exp_()
+        weights = scores.div_(scores.sum(dim=-1, keepdim=True))
+    return torch.bmm(weights, v).view(*batch, queries, head_dim)
+
 
 def _attention(
-    q: torch.Tensor,
-    k: torch.Tensor,
-    v: torch.Tensor,
-    dropout: float,
-    is_causal: bool = False,
-    mask: torch.Tensor | None = None,
+    q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, dropout: float, causal: bool = True, group: int = 1
 ) -> torch.Tensor:
-    """Scaled dot-product attention; ``mask`` is True where attention is allowed.
+    """Scaled dot-product attention of ``q`` (..., queries, head_dim), the last of the ``keys`` positions of ``k``/``v``.
 
-    On CUDA, and for float32 inference on CPU, this is the fused ``scaled_dot_product_attention``. On CPU the
-    sequences here are short (a few dozen positions at most) and the batch of (sequence, head) pairs is large; there,
-    when training (the fused backward is ~10x slower) or in bfloat16 (the fused kernel is ~2x slower for multi-token
-    queries), three plain batched matmuls are faster, and faster than SDPA's own math backend (extra casts and copies);
-    measured in benchmarks/NOTES.md.
+    ``causal``: query i sees the positions up to its own (see :func:`_attention_masks` for ``group``); otherwise every
+    query sees every key. Returns float32 for CPU inference (the caller casts while merging heads), else ``q``'s dtype.
+
+    On CUDA, and for float32 inference over long key sequences on CPU, this is the fused ``scaled_dot_product_attention``.
+    Elsewhere on CPU the sequences are short (a few dozen positions) and the batch of (sequence, head) pairs is large;
+    there plain batched matmuls are faster than the fused kernel (its backward is ~10x slower in training, and its
+    per-call cost dominates short inference calls) and than SDPA's own math backend (extra casts and copies).
+    Inference goes through :func:`_cpu_inference_attention`. Measured in benchmarks/NOTES.md.
     """
-    if q.device.type != "cpu" or (not torch.is_grad_enabled() and q.dtype == torch.float32):
-        return F.scaled_dot_product_attention(q, k, v, attn_mask=mask, dropout_p=dropout, is_causal=is_causal)
+    queries, keys = q.shape[-2], k.shape[-2]
+    masked = causal and (queries > 1 or group > 1)
+    masks = _attention_masks(queries, keys, group, q.device) if masked else None
+    inference = not torch.is_grad_enabled() and dropout == 0.0
+    if q.device.type != "cpu" or (inference and q.dtype == torch.float32 and keys >= FUSED_MIN_KEYS):
+        k, v = k.to(q.dtype), v.to(q.dtype)
+        if masks is not None and queries == keys:
+            return F.scaled_dot_product_attention(q, k, v, dropout_p=dropout, is_causal=True)
+        mask = None if masks is None else masks[0]
+        return F.scaled_dot_product_attention(q, k, v, attn_mask=mask, dropout_p=dropout)
+    if inference:
+        return _cpu_inference_attention(q, k, v, None if masks is None else masks[1])
     scores = (q @ k.transpose(-2, -1)) * (q.shape[-1] ** -0.5)
-    if is_causal:
-        mask = torch.ones(q.shape[-2], k.shape[-2], dtype=torch.bool, device=q.device).tril(k.shape[-2] - q.shape[-2])
-    if mask is not None:
-        scores = scores.masked_fill(~mask, float("-inf"))
+    if masks is not None:
+        scores = scores.masked_fill(~masks[0], float("-inf"))
     weights = scores.softmax(dim=-1)
     if dropout > 0:
         weights = F.dropout(weights, dropout)
@@ -124,22 +265,21 @@ class CausalSelfAttention(nn.Module):
 
     def forward(self, x: torch.Tensor, cache: KVCache | None = None, layer: int = 0) -> torch.Tensor:
         batch, time, width = x.shape
-        q, k, v = self.qkv(x).split(width, dim=2)
-        q, k, v = (t.view(batch, time, self.n_head, self.head_dim).transpose(1, 2) for t in (q, k, v))
         dropout = self.dropout if self.training else 0.0
-        if cache is None or cache.length == 0:
-            if cache is not None:
-                cache.append(layer, k, v)
-            y = _attention(q, k, v, dropout, is_causal=True)
+        qkv = self.qkv(x).view(batch, time, 3, self.n_head, self.head_dim)
+        if cache is not None and cache.branched:
+            # the children of one parent side by side: (parents, heads, group * time, head_dim) queries
+            group = cache.group_size
+            k, v = cache.append_children(layer, qkv[:, :, 1], qkv[:, :, 2])
+            q = qkv[:, :, 0].reshape(batch // group, group * time, self.n_head, self.head_dim).transpose(1, 2)
+            y = _attention(q, k, v, dropout, group=group)
         else:
-            past = cache.length
-            k, v = cache.append(layer, k, v)
-            if time == 1:  # a single new token sees everything: no mask needed
-                y = _attention(q, k, v, dropout)
-            else:  # new token i sees all cached positions and new tokens <= i
-                mask = torch.ones(time, past + time, dtype=torch.bool, device=x.device).tril(diagonal=past)
-                y = _attention(q, k, v, dropout, mask=mask)
-        y = y.transpose(1, 2).reshape(batch, time, width)
+            q, k, v = (qkv[:, :, i].transpose(1, 2) for i in range(3))  # (batch, heads, time, head_dim)
+            if cache is not None:
+                k, v = cache.append(layer, k, v)
+            y = _attention(q, k, v, dropout)
+        # merge the heads (and cast back from float32 attention) in one copy
+        y = _contiguous_as(y.transpose(1, 2), x.dtype).view(batch, time, width)
         return self.resid_dropout(self.proj(y))
 
 
@@ -193,6 +333,62 @@ class CausalTransformer(nn.Module):
         if cache is not None:
             cache.advance(x.shape[1])
         return self.ln_f(x)
+
+
+def _packed_linears_available() -> bool:
+    return (
+        torch.backends.mkldnn.is_available()
+        and hasattr(torch.ops.mkldnn, "_linear_pointwise")
+        and hasattr(torch.ops.mkldnn, "_reorder_linear_weight")
+    )
+
+
+class PackedLinear(nn.Module):
+    """A bfloat16 :class:`~torch.nn.Linear` for CPU inference, its weight reordered once into oneDNN's blocked layout.
+
+    ``F.linear`` in bfloat16 reorders the weight on every call: for the planner's small matmuls (64-768 rows of width
+    128) that is 20-30% of the call (measured in benchmarks/NOTES.md). Results are the same. ``activation="gelu"``
+    fuses the (exact) GELU that follows the layer into the matmul. Anything but bfloat16 CPU inference falls back to
+    ``F.linear`` on the dense weight, which stays as ``weight``.
+
+    :param linear: the layer (its parameters are shared, not copied)
+    :param activation: "none" or "gelu"
+    """
+
+    def __init__(self, linear: nn.Linear, activation: str = "none") -> None:
+        super().__init__()
+        self.in_features, self.out_features = linear.in_features, linear.out_features
+        self.weight, self.bias = linear.weight, linear.bias
+        self.activation = activation
+        self._packed = torch.ops.mkldnn._reorder_linear_weight(linear.weight.detach())
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if torch.is_grad_enabled() or x.device.type != "cpu" or x.dtype != self._packed.dtype:
+            y = F.linear(x, self.weight, self.bias)
+            return F.gelu(y) if self.activation == "gelu" else y
+        algorithm = "none" if self.activation == "gelu" else ""
+        return torch.ops.mkldnn._linear_pointwise(x, self._packed, self.bias, self.activation, [], algorithm)
+
+
+def pack_linears_for_cpu_inference(module: nn.Module) -> nn.Module:
+    """Swap every bfloat16 linear of ``module`` (in place) for a :class:`PackedLinear`, fusing ``Linear, GELU`` pairs.
+
+    For inference-only copies (the planner's bfloat16 modules): a no-op where oneDNN's packed linear is unavailable,
+    for other dtypes, and off the CPU.
+    """
+    if not _packed_linears_available():
+        return module
+    for parent in list(module.modules()):
+        children = list(parent.named_children())
+        for index, (name, child) in enumerate(children):
+            if not isinstance(child, nn.Linear) or child.weight.dtype != torch.bfloat16 or child.weight.device.type != "cpu":
+                continue
+            following = children[index + 1][1] if index + 1 < len(children) else None
+            fuse = isinstance(parent, nn.Sequential) and isinstance(following, nn.GELU) and following.approximate == "none"
+            setattr(parent, name, PackedLinear(child, "gelu" if fuse else "none"))
+            if fuse:
+                setattr(parent, children[index + 1][0], nn.Identity())
+    return module
 
 
 def init_gpt_weights(module: nn.Module) -> None:

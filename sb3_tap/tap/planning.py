@@ -102,25 +102,38 @@ class Plan:
     log_prob: torch.Tensor
 
 
-def _gumbel(shape: tuple[int, ...], generators: list[torch.Generator], device: torch.device) -> torch.Tensor:
-    """Gumbel(0, 1) noise of shape (N, *shape), row j drawn from ``generators[j]`` alone."""
-    uniform = torch.stack([torch.rand(shape, generator=g, device=device) for g in generators])
-    return -torch.log(-torch.log(uniform.clamp_(1e-20, 1.0 - 1e-7)))
+def _uniforms(shape: tuple[int, ...], generators: list[torch.Generator], device: torch.device) -> torch.Tensor:
+    """Uniform [0, 1) draws of shape (N, *shape), row j drawn from ``generators[j]`` alone."""
+    if len(generators) == 1:
+        return torch.rand(shape, generator=generators[0], device=device)[None]
+    return torch.stack([torch.rand(shape, generator=g, device=device) for g in generators])
 
 
 def sample_codes(
     log_probs: torch.Tensor, count: int, generators: list[torch.Generator], without_replacement: bool = False
 ) -> torch.Tensor:
-    """Draw ``count`` codes for each of the (N, R) distributions ``log_probs`` (N, R, K); returns (N, R, count)."""
+    """Draw ``count`` codes for each of the (N, R, K) distributions ``log_probs`` (N, R, K); returns (N, R, count).
+
+    With replacement this inverts the CDF with one uniform per draw (K times fewer random numbers, and no log/argmax
+    over (R, count, K), than Gumbel-max); without replacement it is Gumbel top-k, one Gumbel variate per code and row.
+    """
     _, rows, k = log_probs.shape
     if without_replacement:
-        return (log_probs + _gumbel((rows, k), generators, log_probs.device)).topk(count, dim=-1).indices
-    noise = _gumbel((rows, count, k), generators, log_probs.device)
-    return (log_probs[:, :, None, :] + noise).argmax(-1)
+        uniform = _uniforms((rows, k), generators, log_probs.device)
+        gumbel = -torch.log(-torch.log(uniform.clamp_(1e-20, 1.0 - 1e-7)))
+        return (log_probs + gumbel).topk(count, dim=-1).indices
+    cdf = log_probs.float().exp().cumsum(dim=-1)
+    uniform = _uniforms((rows, count), generators, log_probs.device).mul_(cdf[..., -1:])
+    # right=True: a code of probability 0 owns an empty interval and is never drawn
+    return torch.searchsorted(cdf, uniform, right=True).clamp_(max=k - 1)
 
 
 class LatentPlanner:
     """Plans with a trained VQ-VAE and prior.
+
+    During the search only the reward, value and flag columns of the decoder's head are computed, and no trajectory
+    is carried along: every step keeps its candidates' decoder features and parents, and the best plan's steps are
+    rebuilt at the end by following its parents (the cost of the search does not grow with the token size).
 
     :param vqvae: the VQ-VAE (its decoder and codebook are used)
     :param prior: the prior over codes
@@ -142,12 +155,14 @@ class LatentPlanner:
         self.token_mean, self.token_std = token_mean, token_std
         s, a = vqvae.observation_dim, vqvae.action_dim
         self.reward_col, self.value_col, self.flag_col = s + a, s + a + 1, s + a + 2
+        columns = [self.reward_col, self.value_col, self.flag_col]
+        self._objective_weight = vqvae.head.weight[columns]
+        self._objective_bias = vqvae.head.bias[columns]
+        self._objective_mean, self._objective_std = token_mean[columns[:2]], token_std[columns[:2]]
 
     # -- model calls, cached or not ------------------------------------------------------------------------------------
 
-    def _prior_log_probs(
-        self, observation: torch.Tensor, sequences: torch.Tensor, cache: KVCache | None, dtype: torch.dtype
-    ) -> torch.Tensor:
+    def _prior_log_probs(self, observation: torch.Tensor, sequences: torch.Tensor, cache: KVCache | None) -> torch.Tensor:
         """log p(next code | sequence, s) for every row; the cache (when used) already holds all but the last code."""
         if cache is None:
             logits = self.prior.logits(observation, sequences)[:, -1]
@@ -156,14 +171,44 @@ class LatentPlanner:
             logits = self.prior.logits(observation, new, cache)[:, -1]
         return F.log_softmax(logits.float(), dim=-1)
 
-    def _decode_new_steps(self, observation: torch.Tensor, sequences: torch.Tensor, cache: KVCache | None) -> torch.Tensor:
-        """De-normalised decoded steps of each sequence's last code (rows, L, token_dim)."""
-        latent_step = self.vqvae.latent_step
-        if cache is None:
-            steps = self.vqvae.decode(self.vqvae.quantizer.lookup(sequences), observation)[:, -latent_step:]
-        else:
-            steps = self.vqvae.decode(self.vqvae.quantizer.lookup(sequences[:, -1:]), observation, cache)
-        steps = steps.float()
+    def _mixing(self, observation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The decoder's mixing layer split into a per-code table (K, width) and a per-observation term (N, width).
+
+        ``mix([e_z, s]) = W_z e_z + W_s s + b``: both parts are computed once per plan (in float32, so that their sum
+        rounds like the layer's own output) instead of one matmul over [code, state] for every candidate and step.
+        """
+        mix, code_dim = self.vqvae.mix, self.vqvae.quantizer.code_dim
+        weight = mix.weight.float()
+        table = self.vqvae.quantizer.embedding.float() @ weight[:, :code_dim].t()
+        return table, F.linear(observation.float(), weight[:, code_dim:], mix.bias.float())
+
+    def _decoder_features(
+        self, mixing: tuple[torch.Tensor, torch.Tensor], codes: torch.Tensor, env: torch.Tensor, cache: KVCache | None
+    ) -> torch.Tensor:
+        """Final decoder features (rows, m * L, width) of codes (rows, m) after the cached positions (if any).
+
+        The same computation as :meth:`TrajectoryVQVAE.decode` up to its head.
+        """
+        table, state = mixing
+        dtype = self.vqvae.decoder_pos.dtype
+        rows, m = codes.shape
+        latent_step, width = self.vqvae.latent_step, table.shape[1]
+        mixed = (table[codes] + state[env, None, :]).to(dtype)  # (rows, m, width)
+        start = cache.length if cache is not None else 0
+        positions = self.vqvae.decoder_pos[0, start : start + m * latent_step].view(m, latent_step, width)
+        tiled = (mixed[:, :, None, :] + positions).view(rows, m * latent_step, width)
+        return self.vqvae.decoder(tiled, cache)
+
+    def _objective_columns(self, features: torch.Tensor) -> torch.Tensor:
+        """De-normalised reward, value and flag probability (rows, L, 3) from decoder features."""
+        out = F.linear(features, self._objective_weight, self._objective_bias).float()
+        return torch.cat([out[..., :2] * self._objective_std + self._objective_mean, torch.sigmoid(out[..., 2:])], dim=-1)
+
+    def _steps(self, features: torch.Tensor, observation: torch.Tensor) -> torch.Tensor:
+        """De-normalised decoded steps (rows, T, token_dim) from decoder features; the tail of ``decode``."""
+        out = self.vqvae.head(features)
+        states = out[..., : self.vqvae.observation_dim] + observation[:, None, :]
+        steps = torch.cat([states, out[..., self.vqvae.observation_dim :]], dim=-1).float()
         flag = torch.sigmoid(steps[..., self.flag_col : self.flag_col + 1])
         steps = torch.cat([steps[..., : self.flag_col], flag], dim=-1)
         return steps * self.token_std + self.token_mean
@@ -181,46 +226,56 @@ class LatentPlanner:
             first, beam, expansion = config.beam_width * config.expansion, config.beam_width, config.expansion
         else:
             first, beam, expansion = config.n_samples, config.n_samples, 1
-        n_codes = config.horizon // self.vqvae.latent_step
+        latent_step = self.vqvae.latent_step
+        n_codes = config.horizon // latent_step
         device = observation.device
         dtype = self.prior.head.weight.dtype if not torch.is_autocast_enabled(device.type) else torch.bfloat16
+        mixing = self._mixing(observation)
         observation = observation.to(dtype)
         log_beta = math.log(config.prob_threshold)
         discount = config.discount
-        step_discounts = discount ** torch.arange(self.vqvae.latent_step, device=device, dtype=torch.float32)
+        step_discounts = discount ** torch.arange(latent_step, device=device, dtype=torch.float32)
 
         prior_cache = self.prior.new_cache() if config.use_cache else None
+        decoder_cache = self.vqvae.new_decoder_cache() if config.use_cache else None
         env_index = torch.arange(n_envs, device=device)
         rows_env = env_index  # env of every row of the prior's batch
         sequences = torch.zeros(n_envs, 0, dtype=torch.long, device=device)  # prior rows' code sequences
         row_log_prob = torch.zeros(n_envs, device=device)
-        decoder_cache: KVCache | None = None
-        cand_ret = cand_alive = cand_traj = None
+        row_ret = row_alive = None
+        # per step: the candidates' decoder features, their parent rows and the candidates kept as next rows
+        features: list[torch.Tensor] = []
+        parents: list[torch.Tensor] = []
+        kept: list[torch.Tensor] = []
         for t in range(n_codes):
-            log_probs = self._prior_log_probs(observation[rows_env], sequences, prior_cache, dtype)
+            log_probs = self._prior_log_probs(observation[rows_env], sequences, prior_cache)
             count = first if t == 0 else expansion
             sampling = torch.zeros_like(log_probs) if config.planner == "uniform" else log_probs
-            rows_per_env = sampling.shape[0] // n_envs
+            rows = sampling.shape[0]
             codes = sample_codes(
-                sampling.view(n_envs, rows_per_env, -1), count, generators, config.without_replacement and count > 1
-            ).reshape(-1, count)  # (rows, count)
+                sampling.view(n_envs, rows // n_envs, -1), count, generators, config.without_replacement and count > 1
+            ).reshape(rows, count)
             # candidates: every row extended by each of its sampled codes, row-major
-            parent = torch.arange(len(codes), device=device).repeat_interleave(count)
+            parent = torch.arange(rows, device=device).repeat_interleave(count)
             cand_seq = torch.cat([sequences[parent], codes.reshape(-1, 1)], dim=1)
-            cand_log_prob = row_log_prob[parent] + log_probs[parent, codes.reshape(-1)]
+            cand_log_prob = (row_log_prob[:, None] + log_probs.gather(1, codes)).reshape(-1)
             cand_env = rows_env[parent]
-            if config.use_cache:
-                if decoder_cache is None:
-                    decoder_cache = self.vqvae.new_decoder_cache()
-                else:
-                    decoder_cache.reorder(parent)
-            new_steps = self._decode_new_steps(observation[cand_env], cand_seq, decoder_cache)
-            cand_ret, cand_alive, cand_traj = self._accumulate(
-                new_steps, t, step_discounts, parent, cand_ret, cand_alive, cand_traj
+            branched = decoder_cache is not None and t > 0 and count > 1
+            if branched:
+                assert decoder_cache is not None
+                decoder_cache.branch(count)  # the candidates attend to their parent's cache without copying it
+            elif decoder_cache is not None and t > 0:
+                decoder_cache.reorder(parent)
+            if decoder_cache is not None:
+                step_features = self._decoder_features(mixing, codes.reshape(-1, 1), cand_env, decoder_cache)
+            else:
+                step_features = self._decoder_features(mixing, cand_seq, cand_env, None)[:, -latent_step:]
+            features.append(step_features)
+            parents.append(parent)
+            cand_ret, cand_alive, value = self._accumulate(
+                self._objective_columns(step_features), t, step_discounts, parent, row_ret, row_alive
             )
-            n_steps = (t + 1) * self.vqvae.latent_step
-            bootstrap = discount**n_steps * new_steps[:, -1, self.value_col] * cand_alive
-            predicted = cand_ret + bootstrap
+            predicted = cand_ret + discount ** ((t + 1) * latent_step) * value * cand_alive
             objective = predicted + config.ood_weight * cand_log_prob.clamp(max=(t + 1) * log_beta)
             if t == n_codes - 1:
                 break
@@ -228,14 +283,25 @@ class LatentPlanner:
             per_env = objective.view(n_envs, -1)
             keep = per_env.topk(min(beam, per_env.shape[1]), dim=1).indices
             selected = (keep + env_index[:, None] * per_env.shape[1]).reshape(-1)
+            kept.append(selected)
             if prior_cache is not None:
                 prior_cache.reorder(parent[selected])
-            if decoder_cache is not None:
+            if branched:
+                assert decoder_cache is not None
+                decoder_cache.commit(selected)
+            elif decoder_cache is not None:
                 decoder_cache.reorder(selected)
             sequences, row_log_prob, rows_env = cand_seq[selected], cand_log_prob[selected], cand_env[selected]
-            cand_ret, cand_alive, cand_traj = cand_ret[selected], cand_alive[selected], cand_traj[selected]
+            row_ret, row_alive = cand_ret[selected], cand_alive[selected]
         best = objective.view(n_envs, -1).argmax(1) + env_index * (len(objective) // n_envs)
-        return Plan(cand_traj[best], cand_seq[best], objective[best], predicted[best], cand_log_prob[best])
+        # follow the best candidates' parents back to the first step
+        chain, candidate = [], best
+        for t in range(n_codes - 1, -1, -1):
+            chain.append(features[t][candidate])
+            if t > 0:
+                candidate = kept[t - 1][parents[t][candidate]]
+        trajectory = self._steps(torch.cat(chain[::-1], dim=1), observation)
+        return Plan(trajectory, cand_seq[best], objective[best], predicted[best], cand_log_prob[best])
 
     def _accumulate(
         self,
@@ -245,15 +311,16 @@ class LatentPlanner:
         parent: torch.Tensor,
         ret: torch.Tensor | None,
         alive: torch.Tensor | None,
-        trajectory: torch.Tensor | None,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Extend the parents' discounted reward sums, alive flags and trajectories with the new steps."""
+        """Extend the parents' discounted reward sums and alive flags with the new steps' (reward, value, flag).
+
+        :return: the candidates' discounted reward sums, alive flags after their last step, and last values
+        """
         latent_step = self.vqvae.latent_step
         parent_alive = alive[parent] if alive is not None else torch.ones(len(new_steps), device=new_steps.device)
-        step_alive = parent_alive[:, None] * (new_steps[..., self.flag_col] < 0.5).float().cumprod(dim=1)
-        rewards = new_steps[..., self.reward_col] * step_alive * step_discounts
+        step_alive = parent_alive[:, None] * (new_steps[..., 2] < 0.5).float().cumprod(dim=1)
+        rewards = new_steps[..., 0] * step_alive * step_discounts
         new_ret = self.config.discount ** (t * latent_step) * rewards.sum(1)
         if ret is not None:
             new_ret = ret[parent] + new_ret
-            new_steps = torch.cat([trajectory[parent], new_steps], dim=1)
-        return new_ret, step_alive[:, -1], new_steps
+        return new_ret, step_alive[:, -1], new_steps[:, -1, 1]

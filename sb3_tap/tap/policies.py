@@ -12,7 +12,7 @@ from gymnasium import spaces
 from stable_baselines3.common.type_aliases import Schedule
 
 from sb3_tap.common.policies import OfflinePolicy
-from sb3_tap.common.transformer import TransformerConfig, configure_adamw
+from sb3_tap.common.transformer import TransformerConfig, configure_adamw, pack_linears_for_cpu_inference
 from sb3_tap.data import NormalizationStats
 from sb3_tap.tap.planning import LatentPlanner, Plan, PlannerConfig
 from sb3_tap.tap.prior import LatentPrior
@@ -149,9 +149,13 @@ class TAPPolicy(OfflinePolicy):
         vqvae, prior = self.vqvae, self.prior
         if self.mixed_precision:
             # Casting once per weight update, not inside every matmul of every plan as autocast does (measured: the
-            # casts were a fifth of the planning time); training invalidates the copies.
+            # casts were a fifth of the planning time); training invalidates the copies. Their linears' weights are
+            # also packed once for oneDNN (see PackedLinear).
             if self._bf16_modules is None:
-                self._bf16_modules = tuple(copy.deepcopy(m).to(torch.bfloat16).eval() for m in (self.vqvae, self.prior))
+                self._bf16_modules = tuple(
+                    pack_linears_for_cpu_inference(copy.deepcopy(m).to(torch.bfloat16).eval())
+                    for m in (self.vqvae, self.prior)
+                )
             vqvae, prior = self._bf16_modules
         return LatentPlanner(vqvae, prior, self.token_mean, self.token_std, self.planner_config)
 
