@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import re
 import time
@@ -37,6 +38,15 @@ CONFIG = dict(
     expansion=4,
 )
 RESULTS = Path(__file__).parent / "results"
+
+
+def machine_description() -> str:
+    """CPU model, cores, load average, torch threads and version: timings here depend on all of them."""
+    cpuinfo = Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").exists() else ""
+    model = re.search(r"model name\s*:\s*(.*)", cpuinfo)
+    cpu = model.group(1) if model else platform.processor() or platform.machine()
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    return f"{cpu}, {os.cpu_count()} cores, 1-min load {load:.1f}, {torch.get_num_threads()} torch thread(s), torch {torch.__version__}"
 
 
 def decision_latency(model: TAP, observations: np.ndarray, n_decisions: int) -> dict[str, float]:
@@ -111,7 +121,7 @@ def main() -> None:
         "normalized_score_mean": float(scores.mean()),
         "normalized_score_se": float(scores.std(ddof=1) / np.sqrt(len(scores))) if len(scores) > 1 else 0.0,
         "latency": latency,
-        "machine": f"{platform.processor() or platform.machine()}, {torch.get_num_threads()} torch thread(s), torch {torch.__version__}",
+        "machine": machine_description(),
     }
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "tap_hopper.json").write_text(json.dumps(result, indent=2))
