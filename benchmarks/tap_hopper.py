@@ -46,7 +46,8 @@ def machine_description() -> str:
     model = re.search(r"model name\s*:\s*(.*)", cpuinfo)
     cpu = model.group(1) if model else platform.processor() or platform.machine()
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    return f"{cpu}, {os.cpu_count()} cores, 1-min load {load:.1f}, {torch.get_num_threads()} torch thread(s), torch {torch.__version__}"
+    threads = torch.get_num_threads()
+    return f"{cpu}, {os.cpu_count()} cores, 1-min load {load:.1f}, {threads} torch thread(s), torch {torch.__version__}"
 
 
 def decision_latency(model: TAP, observations: np.ndarray, n_decisions: int) -> dict[str, float]:
@@ -78,8 +79,15 @@ def main() -> None:
         model = TAP.load(checkpoints[-1], dataset=DATASET, tensorboard_log=str(work / "tb"))
         print(f"resuming from {checkpoints[-1]} at update {model.num_timesteps}")
     else:
-        model = TAP("MlpPolicy", dataset=DATASET, prior_start=round(args.prior_start * args.updates), seed=args.seed,
-                    tensorboard_log=str(work / "tb"), verbose=1, **CONFIG)
+        model = TAP(
+            "MlpPolicy",
+            dataset=DATASET,
+            prior_start=round(args.prior_start * args.updates),
+            seed=args.seed,
+            tensorboard_log=str(work / "tb"),
+            verbose=1,
+            **CONFIG,
+        )
     remaining = args.updates - model.num_timesteps
     start = time.perf_counter()
     if remaining > 0:
@@ -99,7 +107,9 @@ def main() -> None:
 
     env = model.make_eval_env()
     start = time.perf_counter()
-    returns, lengths = evaluate_policy(model, env, n_eval_episodes=args.episodes, deterministic=True, return_episode_rewards=True)
+    returns, lengths = evaluate_policy(
+        model, env, n_eval_episodes=args.episodes, deterministic=True, return_episode_rewards=True
+    )
     eval_time = time.perf_counter() - start
     scores = normalized_score(DATASET, np.asarray(returns))
 
@@ -128,10 +138,11 @@ def main() -> None:
     lines = [
         f"# TAP on {DATASET} (CPU-sized)",
         "",
-        f"Command: `python benchmarks/tap_hopper.py --updates {args.updates} --threads {args.threads}`; machine: {result['machine']}.",
+        f"Command: `python benchmarks/tap_hopper.py --updates {args.updates} --threads {args.threads}`; "
+        f"machine: {result['machine']}.",
         "",
-        "| updates | batch | width x layers | train time | normalised score (n=%d) | mean return | latency w128 (median) | latency w512 (median) |"
-        % args.episodes,
+        f"| updates | batch | width x layers | train time | normalised score (n={args.episodes}) | mean return "
+        "| latency w128 (median) | latency w512 (median) |",
         "|---|---|---|---|---|---|---|---|",
         f"| {args.updates} | {CONFIG['batch_size']} | 128 x 3 | {timings['seconds'] / 60:.1f} min | "
         f"{result['normalized_score_mean']:.1f} +- {result['normalized_score_se']:.1f} | {np.mean(returns):.0f} | "
