@@ -104,10 +104,12 @@ profiles:
       beam_width: 2
 
   # `sb3-tap quickstart`: the cpu profile shrunk to a few minutes on a low-dimensional task (InvertedPendulum).
+  # On the quickstart medium dataset (score 46) seeds 0, 1, 2 scored 80, 85, 35 after 1500 updates but 35, 31, 37 after
+  # 2000 (and ~38 after 3000-4500): longer training does not help at this size.
   quickstart:
     extends: cpu
     default:
-      n_timesteps: 2000
+      n_timesteps: 1500
       batch_size: 64
       sequence_length: 12
       horizon: 9

@@ -36,7 +36,7 @@ def _add_train(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--profile", help="hyper-parameter profile of the YAML file (e.g. cpu)")
     parser.add_argument("--seed", type=int, help="seed (default: random, recorded in args.yml)")
-    parser.add_argument("-tb", "--tensorboard-log", help="tensorboard root (default: RUN_DIR/tensorboard)")
+    parser.add_argument("-tb", "--tensorboard-log", help="tensorboard root: DIR/<algo>/<run> (default: RUN_DIR/tensorboard)")
     parser.add_argument("--eval-freq", type=int, help="evaluate every N gradient updates (0: at the end only)")
     parser.add_argument("--eval-episodes", type=int, help="episodes per evaluation (0: no evaluation)")
     parser.add_argument("-n", "--n-timesteps", type=int, help="gradient updates (overrides the YAML n_timesteps)")

@@ -332,7 +332,11 @@ def train(options: TrainOptions) -> RunDir:
         print(f"{run.path} is complete (result.json exists); nothing to do")
         return run
     slug = dataset_slug(plan.datasets)
-    tensorboard_log = os.path.join(options.tensorboard_log, slug) if options.tensorboard_log else str(run.path / "tensorboard")
+    # One tensorboard folder per run directory: a resumed session then appends to its own run, never to a neighbour's.
+    if options.tensorboard_log:
+        tensorboard_log = os.path.join(options.tensorboard_log, plan.algo, run.path.name)
+    else:
+        tensorboard_log = str(run.path / "tensorboard")
     resuming = plan.checkpoint is not None
     model = _build_model(plan, options, tensorboard_log)  # before writing anything: bad values leave no run behind
     _write_run_files(plan, options)
