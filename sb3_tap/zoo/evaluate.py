@@ -124,6 +124,7 @@ def evaluate(
     check_datasets(datasets)  # the env is recovered from the dataset's metadata
     model_file = _model_path(run, slug, which)
     model = get_algo_class(str(args["algo"])).load(model_file, device=device)
+    n_envs = min(n_envs, episodes)  # more envs than episodes would step envs whose episodes are never counted
     vec_env = make_eval_vec_env(datasets, n_envs, config.get("env_wrapper"), seed=seed)
     start = time.perf_counter()
     returns, lengths, latencies = run_episodes(model, vec_env, episodes, deterministic, progress_bar)

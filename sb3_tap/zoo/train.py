@@ -264,7 +264,9 @@ def _callbacks(plan: _Plan, model: Any, options: TrainOptions) -> tuple[list[Any
         callbacks.append(ResumableCheckpointCallback(hp["checkpoint_freq"], str(plan.run.path), CHECKPOINT_PREFIX))
     evaluation = None
     if hp["eval_episodes"] and hp["eval_episodes"] > 0:
-        eval_env = make_eval_vec_env(plan.datasets, hp["n_envs"], hp["env_wrapper"], seed=plan.seed + 10_000)
+        # More envs than episodes would only step envs whose episodes are never counted.
+        n_envs = min(int(hp["n_envs"]), int(hp["eval_episodes"]))
+        eval_env = make_eval_vec_env(plan.datasets, n_envs, hp["env_wrapper"], seed=plan.seed + 10_000)
         evaluation = NormalizedScoreEvalCallback(
             eval_env,
             dataset_ids=plan.datasets,
