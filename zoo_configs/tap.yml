@@ -71,8 +71,9 @@ default: &locomotion
 
 profiles:
   # Meant for ~30-minute runs on 2 CPU cores (one torch thread per run); provisional numbers, tuned by the TAP
-  # engineer: they are all here. Measured with one thread on sb3tap/hopper/medium-v0 (load 3-4 on 2 cores): 0.9 VQ-VAE
-  # updates/s (6000 updates: ~1.9 h) and 0.56 s per planning step for 10 envs (one evaluation: up to ~9 min).
+  # engineer: they are all here. Measured with one thread on sb3tap/hopper/medium-v0 (load ~3 on 2 cores, code of
+  # commit 838e7f2): 1.2 VQ-VAE updates/s at batch 256 (6000 updates: ~1.4 h) and 0.28 s per planning step for 10 envs
+  # (one evaluation of 10 episodes: up to ~5 min) -- over the 30-minute target.
   cpu:
     default:
       n_timesteps: 6000
