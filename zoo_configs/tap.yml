@@ -70,18 +70,20 @@ default: &locomotion
     n_codes: 8192
 
 profiles:
-  # Meant for ~30-minute runs on 2 CPU cores (one torch thread per run); provisional numbers, tuned by the TAP
-  # engineer: they are all here. Measured with one thread on sb3tap/hopper/medium-v0 (load ~3 on 2 cores, code of
-  # commit 838e7f2): 1.2 VQ-VAE updates/s at batch 256 (6000 updates: ~1.4 h) and 0.28 s per planning step for 10 envs
-  # (one evaluation of 10 episodes: up to ~5 min) -- over the 30-minute target.
+  # ~30-minute runs on 2 CPU cores (one torch thread per run), measured by benchmarks/tap_hopper.py on
+  # sb3tap/hopper/medium-v0 (load 2-3 on the 2 shared cores): 5000 updates at batch 128 train in 22 min (~3.3 VQ-VAE
+  # updates/s, ~13 prior updates/s) and score 67.3 +- 10.2 (10 episodes); the paper's size (width 512, batch 512)
+  # would need hours per stage here. One evaluation of 10 episodes planned as one batch of 10 envs: up to ~5 min.
+  # What it costs in score is not measured on CPU (the paper-size run does not fit in a session); TAP's paper reports
+  # 63.4 on D4RL's hopper-medium-v2.
   cpu:
     default:
-      n_timesteps: 6000
+      n_timesteps: 5000
       prior_start: 0.6
-      batch_size: 256
-      mixed_precision: true
+      batch_size: 128
+      mixed_precision: true   # bf16 autocast: 1.6x faster training steps, bf16 weight copies for planning
       horizon: 15
-      beam_width: 32
+      beam_width: 64
       expansion: 4
       policy_kwargs:
         n_layer: 3
