@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 from pathlib import Path
 
 import gymnasium as gym
@@ -44,11 +45,15 @@ def test_training_reduces_reconstruction_and_prior_loss(tiny_dataset_id: str, tm
     model = tiny_tap(tiny_dataset_id, prior_start=300, learning_rate=1e-3)
     model.set_logger(configure(str(tmp_path), ["csv"]))
     model.learn(600, log_interval=50)
-    import pandas as pd
+    with open(tmp_path / "progress.csv", newline="") as file:
+        rows = list(csv.DictReader(file))
+    log = set(rows[0])
 
-    log = pd.read_csv(tmp_path / "progress.csv")
-    reconstruction = log["train/reconstruction_loss"].dropna().to_numpy()
-    prior = log["train/prior_loss"].dropna().to_numpy()
+    def column(key: str) -> np.ndarray:
+        return np.array([float(row[key]) for row in rows if row.get(key)])
+
+    reconstruction = column("train/reconstruction_loss")
+    prior = column("train/prior_loss")
     assert reconstruction[-1] < 0.6 * reconstruction[0]
     assert prior[-1] < prior[0]
     assert prior[0] < np.log(16) + 0.5  # cross-entropy starts near uniform over K = 16

@@ -217,5 +217,5 @@ def test_tap_domain_settings() -> None:
     assert maze_cpu["beam_width"] == 2  # the cpu profile keeps AntMaze's beam
     cpu, _ = resolve_hyperparams("tap", ["sb3tap/hopper/medium-v0"], "cpu")
     assert cpu["policy_kwargs"] == {"n_layer": 3, "n_head": 4, "n_embd": 128, "code_dim": 128, "n_codes": 512, "dropout": 0.1}
-    assert (cpu["batch_size"], cpu["mixed_precision"], cpu["n_timesteps"], cpu["prior_start"]) == (256, True, 6000, 0.6)
-    assert (cpu["beam_width"], cpu["expansion"], cpu["horizon"], cpu["eval_episodes"]) == (32, 4, 15, 10)
+    assert (cpu["batch_size"], cpu["mixed_precision"], cpu["n_timesteps"], cpu["prior_start"]) == (128, True, 5000, 0.6)
+    assert (cpu["beam_width"], cpu["expansion"], cpu["horizon"], cpu["eval_episodes"]) == (64, 4, 15, 10)
