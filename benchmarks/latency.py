@@ -26,12 +26,14 @@ Sweeps (width 128, 4 layers, 4 heads, B=64, E=4, H=15 unless varied):
 * ``horizon``: TAP on hopper, H in {3, 9, 15, 21, 33} (training sequence_length max(24, H)).
 * ``envs``: TAP on hopper, 1, 4 and 16 observations planned in one call (time per call and per env).
 * ``width``: TAP on hopper at width 128 and 512 (the paper's size).
-* ``compile``: TAP bf16 on hopper with ``torch.compile`` applied to the decoder's and prior's per-block MLPs.
+* ``compile``: TAP bf16 on hopper with ``torch.compile`` applied to every transformer block's forward (unpacked
+  bf16 copies), against eager.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import csv
 import math
 import os
@@ -76,6 +78,7 @@ FIELDS = [
     "q25_ms",
     "q75_ms",
     "per_env_ms",
+    "median_cpu_ms",
     "load_before",
     "load_after",
     "status",
@@ -124,31 +127,42 @@ def random_tap_policy(
     return policy.eval()
 
 
-def time_decisions(decide: Callable[[np.ndarray], Any], observations: np.ndarray, n_decisions: int, n_warmup: int = 5):
-    """Wall-clock milliseconds of ``decide`` on ``n_decisions`` batches of observations, after ``n_warmup`` more."""
+def time_decisions(
+    decide: Callable[[np.ndarray], Any], observations: np.ndarray, n_decisions: int, n_warmup: int = 5
+) -> tuple[np.ndarray, np.ndarray]:
+    """Wall-clock and process-CPU milliseconds of ``decide`` on ``n_decisions`` batches of observations, after
+    ``n_warmup`` more (CPU time: less sensitive to the other jobs of a shared machine)."""
     for index in range(n_warmup):
         decide(observations[index % len(observations)])
-    times = []
+    times, cpu_times = [], []
     for index in range(n_decisions):
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         decide(observations[index % len(observations)])
         times.append(1000 * (time.perf_counter() - start))
-    return np.asarray(times)
+        cpu_times.append(1000 * (time.process_time() - cpu_start))
+    return np.asarray(times), np.asarray(cpu_times)
 
 
 def tap_row(sweep: str, D: int, n_envs: int, precision: str, n_decisions: int, variant: str = "", **sizes: Any) -> dict:
     settings = {**BASE, **sizes}
     obs_dim, act_dim = DIMS[D]
     policy = random_tap_policy(obs_dim, act_dim, bf16=precision == "bf16", **settings)
-    if variant == "compile":
-        compile_mlps(policy)
     observations = np.random.default_rng(0).normal(size=(8, n_envs, obs_dim)).astype(np.float32)
+    status = "measured"
+    if variant == "compile":
+        compile_blocks(policy)
+        start = time.perf_counter()
+        for obs in observations[:3]:  # compilation happens here, not in the timed decisions
+            policy.predict(obs, deterministic=True)
+        status = f"measured (compilation and first plans: {time.perf_counter() - start:.0f} s)"
     load_before = load_average()
-    times = time_decisions(lambda obs: policy.predict(obs, deterministic=True), observations, n_decisions)
-    return summary_row("TAP", sweep, D, settings, n_envs, precision, variant, times, load_before)
+    times, cpu_times = time_decisions(lambda obs: policy.predict(obs, deterministic=True), observations, n_decisions)
+    return summary_row("TAP", sweep, D, settings, n_envs, precision, variant, times, cpu_times, load_before, status)
 
 
-def summary_row(planner, sweep, D, settings, n_envs, precision, variant, times, load_before, status="measured") -> dict:
+def summary_row(
+    planner, sweep, D, settings, n_envs, precision, variant, times, cpu_times, load_before, status="measured"
+) -> dict:
     obs_dim, act_dim = DIMS[D]
     q25, q50, q75 = np.percentile(times, [25, 50, 75])
     return dict(
@@ -170,22 +184,24 @@ def summary_row(planner, sweep, D, settings, n_envs, precision, variant, times, 
         q25_ms=round(float(q25), 2),
         q75_ms=round(float(q75), 2),
         per_env_ms=round(float(q50) / n_envs, 2),
+        median_cpu_ms=round(float(np.median(cpu_times)), 2),
         load_before=round(load_before, 2),
         load_after=round(load_average(), 2),
         status=status,
     )
 
 
-def compile_mlps(policy: TAPPolicy) -> None:
-    """``torch.compile`` the per-block LayerNorm + MLP of the planner's decoder and prior (the cache-free part)."""
-    vqvae, prior = policy.vqvae, policy.prior
-    if policy.mixed_precision:
-        policy.make_planner()  # builds the bf16 copies the planner uses
-        assert policy._bf16_modules is not None
-        vqvae, prior = policy._bf16_modules
+def compile_blocks(policy: TAPPolicy) -> None:
+    """Plan with plain bfloat16 copies whose transformer blocks' forwards go through ``torch.compile``.
+
+    The copies are not packed (inductor generates its own matmul calls and fuses the elementwise work around them);
+    ``dynamic=True`` because the first step decodes a varying number of distinct codes and the caches grow per step.
+    """
+    policy._bf16_modules = tuple(copy.deepcopy(m).to(torch.bfloat16).eval() for m in (policy.vqvae, policy.prior))
+    vqvae, prior = policy._bf16_modules
     for transformer in (vqvae.decoder, prior.transformer):
         for block in transformer.blocks:
-            block.mlp = torch.compile(block.mlp, dynamic=False)
+            block.forward = torch.compile(block.forward, dynamic=True)
 
 
 def tap_sweeps(n_decisions: int, rows: list[dict]) -> None:
@@ -220,7 +236,7 @@ def tt_sweep(max_seconds: float, rows: list[dict]) -> None:
         predicted = extrapolate(measured, D)
         if predicted is not None and predicted > max_seconds:
             times = np.asarray([1000 * predicted])
-            rows.append(summary_row("TT", "dim", D, settings, 1, "fp32", "", times, load_average(), "extrapolated"))
+            rows.append(summary_row("TT", "dim", D, settings, 1, "fp32", "", times, times, load_average(), "extrapolated"))
             rows[-1]["n_decisions"] = 0
             report_row(rows[-1])
             continue
@@ -239,9 +255,10 @@ def tt_sweep(max_seconds: float, rows: list[dict]) -> None:
         n_decisions = 5 if expected < 20 else 3 if expected < 60 else 1
         load_before = load_average()
         timing = time_tt_decisions(policy, n_decisions=n_decisions, n_warmup=1 if expected < 20 else 0)
-        times = 1000 * np.asarray(timing["times_s"])
-        rows.append(summary_row("TT", "dim", D, settings, 1, "fp32", "", times, load_before))
-        measured.append((D, float(np.median(times)) / 1000))
+        times, cpu_times = 1000 * np.asarray(timing["times_s"]), 1000 * np.asarray(timing["cpu_times_s"])
+        rows.append(summary_row("TT", "dim", D, settings, 1, "fp32", "", times, cpu_times, load_before))
+        # extrapolate from CPU time: wall time on a shared machine mostly measures the other jobs
+        measured.append((D, float(np.median(cpu_times)) / 1000))
         report_row(rows[-1])
 
 
@@ -349,7 +366,8 @@ def report_row(row: dict) -> None:
     print(
         f"{row['planner']:>3} {row['sweep']:>7} D={row['D']:<3} w={row['width']:<3} H={row['horizon']:<2} "
         f"envs={row['n_envs']:<2} {row['precision']} {row['variant'] or '-':>7}: median {row['median_ms']:.1f} ms "
-        f"(IQR {row['q25_ms']:.1f}-{row['q75_ms']:.1f}, n={row['n_decisions']}, load {row['load_before']:.2f}"
+        f"(IQR {row['q25_ms']:.1f}-{row['q75_ms']:.1f}, cpu {row['median_cpu_ms']:.1f}, n={row['n_decisions']}, "
+        f"load {row['load_before']:.2f}"
         f"->{row['load_after']:.2f}) {row['status']}",
         flush=True,
     )
@@ -386,11 +404,12 @@ def fmt(row: dict | None, per_env: bool = False) -> str:
         return "-"
     if row["status"] == "extrapolated":
         return f"~{float(row['median_ms']) / 1000:.0f} s (extrapolated, not run)"
-    median = float(row["median_ms"])
-    text = f"{median:.1f} ({float(row['q25_ms']):.1f}-{float(row['q75_ms']):.1f})"
-    if median >= 10_000:
-        text = f"{median / 1000:.1f} s ({float(row['q25_ms']) / 1000:.1f}-{float(row['q75_ms']) / 1000:.1f})"
-    text += f" n={row['n_decisions']}, load {float(row['load_before']):.1f}"
+    median, cpu = float(row["median_ms"]), float(row["median_cpu_ms"])
+    text = f"{median:.1f} ({float(row['q25_ms']):.1f}-{float(row['q75_ms']):.1f}), cpu {cpu:.1f}"
+    if median >= 1000:
+        quartiles = f"{float(row['q25_ms']) / 1000:.1f}-{float(row['q75_ms']) / 1000:.1f}"
+        text = f"{median / 1000:.1f} s ({quartiles}), cpu {cpu / 1000:.1f} s"
+    text += f"; n={row['n_decisions']}, load {float(row['load_before']):.1f}"
     if per_env:
         text += f"; {float(row['per_env_ms']):.1f} per env"
     return text
@@ -406,8 +425,10 @@ def write_markdown(rows: list[dict], accuracy: dict | None, threads: int, path: 
         "",
         f"Machine: {machine_line(threads)}.",
         "",
-        "Produced by `benchmarks/latency.py` (random weights, eval mode, inference mode). Cells: median decision time in ms "
-        "(interquartile range), number of timed decisions, 1-min load average when the setting started. Unless varied: "
+        "Produced by `benchmarks/latency.py` (random weights, eval mode, inference mode). Cells: median wall-clock decision "
+        "time in ms (interquartile range), median process CPU time per decision, number of timed decisions, 1-min load "
+        "average when the setting started (the machine is shared: wall time above CPU time is time spent waiting for "
+        "the other jobs). Unless varied: "
         "width 128, 4 layers, 4 heads, B=64, E=4, H=15, one env, K=512 codes, L=3.",
         "",
         "## Decision time against D = S + A (Figure 1b)",
@@ -435,9 +456,9 @@ def write_markdown(rows: list[dict], accuracy: dict | None, threads: int, path: 
         lines.append(f"| {width} | {' | '.join(cells)} |")
     compiled = select(rows, sweep="compile")
     if compiled:
-        lines += ["", "## TAP bf16: torch.compile of the per-block MLPs (hopper)", "", "| variant | bf16 |", "|---|---|"]
+        lines += ["", "## TAP bf16: torch.compile of the transformer blocks (hopper)", "", "| variant | bf16 |", "|---|---|"]
         for row in compiled:
-            lines.append(f"| {row['variant'] or 'eager'} | {fmt(row)} |")
+            lines.append(f"| {row['variant'] or 'eager'} ({row['status']}) | {fmt(row)} |")
     if accuracy is not None:
         lines += [
             "",

@@ -108,7 +108,6 @@ class IQLPolicy(OfflinePolicy):
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
-        data.pop("normalize_images", None)  # not an argument of OfflinePolicy
         data.update(
             actor_learning_rate=self.actor_learning_rate,
             net_arch=self.net_arch,

@@ -61,7 +61,6 @@ class TD3BCPolicy(OfflinePolicy):
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
-        data.pop("normalize_images", None)  # not an argument of OfflinePolicy
         data.update(net_arch=self.net_arch, activation_fn=self.activation_fn, n_critics=self.n_critics)
         return data
 

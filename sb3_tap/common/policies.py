@@ -32,6 +32,11 @@ class OfflinePolicy(BasePolicy):
         self.register_buffer("obs_mean", torch.zeros(obs_dim))
         self.register_buffer("obs_std", torch.ones(obs_dim))
 
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.pop("normalize_images", None)  # an argument of SB3's policies, not of this one
+        return data
+
     @property
     def obs_dim(self) -> int:
         return int(self.observation_space.shape[0])

@@ -181,7 +181,8 @@ class TAPPolicy(OfflinePolicy):
 
     def plan(self, observation: torch.Tensor, deterministic: bool = True) -> Plan:
         """Plan for raw observations (N, S); returns the best plan of each (de-normalised)."""
-        self.set_training_mode(False)
+        if self.training or self.vqvae.training or self.prior.training:
+            self.set_training_mode(False)  # walks every module: ~1 ms, worth skipping when already in eval mode
         start = time.perf_counter()
         normalized = self.normalize_observation(observation.float())
         with torch.inference_mode():
