@@ -35,6 +35,7 @@ from __future__ import annotations
 import argparse
 import copy
 import csv
+import dataclasses
 import math
 import os
 import platform
@@ -48,6 +49,8 @@ import torch
 from gymnasium import spaces
 
 from sb3_tap.baselines.tt import random_tt_policy, time_tt_decisions
+from sb3_tap.common import transformer as transformer_module
+from sb3_tap.common.transformer import FUSED_MIN_KEYS
 from sb3_tap.tap import TAP, TAPPolicy
 from sb3_tap.tap.planning import PlannerConfig
 
@@ -149,7 +152,9 @@ def tap_row(sweep: str, D: int, n_envs: int, precision: str, n_decisions: int, v
     policy = random_tap_policy(obs_dim, act_dim, bf16=precision == "bf16", **settings)
     observations = np.random.default_rng(0).normal(size=(8, n_envs, obs_dim)).astype(np.float32)
     status = "measured"
-    if variant == "compile":
+    if variant in DESIGN_VARIANTS["fp32"] + DESIGN_VARIANTS["bf16"]:
+        design_variant(policy, variant)
+    elif variant == "compile":
         compile_blocks(policy)
         start = time.perf_counter()
         for obs in observations[:3]:  # compilation happens here, not in the timed decisions
@@ -220,6 +225,53 @@ def tap_sweeps(n_decisions: int, rows: list[dict]) -> None:
             report_row(rows[-1])
 
 
+# Each variant switches one optimisation off (or a second thread on); benchmarks/NOTES.md cites these rows.
+DESIGN_VARIANTS = {
+    "fp32": ("", "no-cache", "plain-attention", "sdpa-attention", "2-threads"),
+    "bf16": ("", "no-cache", "unpacked", "autocast", "2-threads"),
+}
+
+
+def design_variant(policy: TAPPolicy, variant: str) -> None:
+    """Apply a :data:`DESIGN_VARIANTS` change to a freshly built policy (undone by :func:`undo_design_variant`)."""
+    if variant == "no-cache":
+        policy.planner_config = dataclasses.replace(policy.planner_config, use_cache=False)
+    elif variant in ("plain-attention", "sdpa-attention"):
+        # fp32 CPU inference takes the fused kernel from FUSED_MIN_KEYS keys on: force one path for every call
+        transformer_module.FUSED_MIN_KEYS = 10**9 if variant == "plain-attention" else 0
+    elif variant == "unpacked":
+        policy._bf16_modules = tuple(copy.deepcopy(m).to(torch.bfloat16).eval() for m in (policy.vqvae, policy.prior))
+    elif variant == "autocast":
+        # fp32 weights with bf16 autocast around the whole decision, instead of bf16 weight copies
+        policy.mixed_precision = False
+        predict = policy.predict
+
+        def autocast_predict(*args: Any, **kwargs: Any) -> Any:
+            with torch.autocast("cpu", dtype=torch.bfloat16):
+                return predict(*args, **kwargs)
+
+        policy.predict = autocast_predict  # type: ignore[method-assign]
+    elif variant == "2-threads":
+        torch.set_num_threads(2)
+    elif variant:
+        raise ValueError(f"unknown design variant {variant!r}")
+
+
+def undo_design_variant(variant: str, threads: int) -> None:
+    transformer_module.FUSED_MIN_KEYS = FUSED_MIN_KEYS
+    torch.set_num_threads(threads)
+
+
+def design_sweep(n_decisions: int, threads: int, rows: list[dict]) -> None:
+    for precision, variants in DESIGN_VARIANTS.items():
+        for variant in variants:
+            try:
+                rows.append(tap_row("design", 14, 1, precision, n_decisions, variant=variant))
+            finally:
+                undo_design_variant(variant, threads)
+            report_row(rows[-1])
+
+
 def compile_sweep(n_decisions: int, rows: list[dict]) -> None:
     for variant in ("", "compile"):
         rows.append(tap_row("compile", 14, 1, "bf16", n_decisions, variant=variant))
@@ -274,16 +326,16 @@ def extrapolate(measured: list[tuple[int, float]], D: int) -> float | None:
 # -- bf16 against fp32 plans -------------------------------------------------------------------------------------------
 
 
-def accuracy_check(n_observations: int) -> dict[str, Any]:
+def accuracy_check(n_observations: int, model_path: Path) -> dict[str, Any]:
     """How often bf16 planning picks the fp32 plan, and how far the bf16 decoded returns are from fp32's.
 
     Uses the trained hopper model when there is one (observations from its dataset if it loads, else around the
     observation mean), else a random-weight policy with random observations.
     """
     rng = np.random.default_rng(0)
-    if TRAINED_MODEL.exists():
-        policy = TAP.load(TRAINED_MODEL, device="cpu").policy
-        source = f"trained model {TRAINED_MODEL.relative_to(TRAINED_MODEL.parents[2])}"
+    if model_path.exists():
+        policy = TAP.load(model_path, device="cpu").policy
+        source = f"trained model {model_path}"
         observations = dataset_observations(n_observations, rng)
         if observations is None:
             mean, std = policy.obs_mean.cpu().numpy(), policy.obs_std.cpu().numpy()
@@ -454,6 +506,22 @@ def write_markdown(rows: list[dict], accuracy: dict | None, threads: int, path: 
     for width in WIDTHS:
         cells = [fmt(first(select(rows, sweep="width", width=width, precision=p))) for p in PRECISIONS]
         lines.append(f"| {width} | {' | '.join(cells)} |")
+    design = select(rows, sweep="design")
+    if design:
+        lines += [
+            "",
+            "## TAP: one optimisation off at a time (hopper, width 128)",
+            "",
+            "no-cache: full prefixes re-run at every step; plain/sdpa-attention: one attention path for every call; "
+            "unpacked: bf16 copies without oneDNN weight packing; autocast: fp32 weights under bf16 autocast instead "
+            "of bf16 copies; 2-threads: a second torch thread (the machine has 2 cores, shared).",
+            "",
+            "| variant | fp32 | bf16 |",
+            "|---|---|---|",
+        ]
+        for variant in dict.fromkeys(DESIGN_VARIANTS["fp32"] + DESIGN_VARIANTS["bf16"]):
+            cells = [fmt(first(select(rows, sweep="design", variant=variant, precision=p))) for p in PRECISIONS]
+            lines.append(f"| {variant or 'as shipped'} | {' | '.join(cells)} |")
     compiled = select(rows, sweep="compile")
     if compiled:
         lines += ["", "## TAP bf16: torch.compile of the transformer blocks (hopper)", "", "| variant | bf16 |", "|---|---|"]
@@ -525,7 +593,10 @@ def plot(rows: list[dict], path: Path) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--only", default="tap,tt,accuracy,compile", help="comma-separated: tap, tt, accuracy, compile")
+    parser.add_argument(
+        "--only", default="tap,design,compile,tt,accuracy", help="comma-separated: tap, design, compile, tt, accuracy"
+    )
+    parser.add_argument("--model", type=Path, default=TRAINED_MODEL, help="trained TAP model for the accuracy check")
     parser.add_argument("--tap-decisions", type=int, default=60)
     parser.add_argument("--tt-max-seconds", type=float, default=300.0, help="skip (extrapolate) TT slower than this")
     parser.add_argument("--accuracy-observations", type=int, default=50)
@@ -539,12 +610,14 @@ def main() -> None:
     accuracy = None
     if "tap" in parts:
         tap_sweeps(args.tap_decisions, new_rows)
+    if "design" in parts:
+        design_sweep(args.tap_decisions, args.threads, new_rows)
     if "compile" in parts:
         compile_sweep(args.tap_decisions, new_rows)
     if "tt" in parts:
         tt_sweep(args.tt_max_seconds, new_rows)
     if "accuracy" in parts:
-        accuracy = accuracy_check(args.accuracy_observations)
+        accuracy = accuracy_check(args.accuracy_observations, args.model)
         print(accuracy)
         with open(accuracy_path, "w", newline="") as handle:
             writer = csv.DictWriter(handle, list(accuracy))

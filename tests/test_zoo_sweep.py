@@ -52,7 +52,9 @@ def test_sweep_table_and_resume(
         params={"eval_episodes": 2, "n_envs": 2},
     )
     sweep = load_sweep(sweep_file)
-    assert [(run.algo, run.seed) for run in sweep.runs] == [("bc", 0), ("bc", 1), ("bc", 0), ("bc", 1), ("tap", 0), ("tap", 0)]
+    # first seeds dataset by dataset (complete table rows first), further seeds last
+    order = [(run.algo, run.seed, sweep.datasets.index(run.dataset)) for run in sweep.runs]
+    assert order == [("bc", 0, 0), ("tap", 0, 0), ("bc", 0, 1), ("tap", 0, 1), ("bc", 1, 0), ("bc", 1, 1)]
 
     # Interrupt the sweep during its fourth run: three finished runs must survive, with their results.
     import sb3_tap.zoo.train as train_module

@@ -162,7 +162,8 @@ def load_sweep(path: str | Path, log_folder: str | None = None) -> Sweep:
     algos_field = data["algos"]
     algo_specs = {name: {} for name in algos_field} if isinstance(algos_field, list) else dict(algos_field)
     sweep = Sweep(name, folder, datasets, [])
-    for raw_name, spec in algo_specs.items():
+    order: list[tuple[int, int, int]] = []  # (seed rank, dataset, algorithm) of each run
+    for algo_index, (raw_name, spec) in enumerate(algo_specs.items()):
         algo = canonical_algo(str(raw_name))
         spec = spec or {}
         if not isinstance(spec, dict):
@@ -172,10 +173,14 @@ def load_sweep(path: str | Path, log_folder: str | None = None) -> Sweep:
         algo_params = {**params, **(spec.get("params") or {})}
         seeds = _seeds(spec["seeds"], f"algos.{raw_name}") if "seeds" in spec else default_seeds
         profile = spec.get("profile", data.get("profile"))
-        for dataset in datasets:
-            for seed in seeds:
+        for dataset_index, dataset in enumerate(datasets):
+            for seed_rank, seed in enumerate(seeds):
                 run_dir = folder / algo / f"{dataset_slug(dataset.ids)}_seed{seed}"
                 sweep.runs.append(SweepRun(algo, dataset, seed, profile, algo_params, run_dir))
+                order.append((seed_rank, dataset_index, algo_index))
+    # Run order: every algorithm's first seed on the first dataset, then on the next dataset, ...; further seeds last.
+    # A sweep stopped part-way then leaves complete table rows (one seed each) rather than one complete column.
+    sweep.runs = [run for _, run in sorted(zip(order, sweep.runs, strict=True), key=lambda pair: pair[0])]
     return sweep
 
 

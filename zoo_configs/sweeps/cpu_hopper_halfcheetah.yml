@@ -5,7 +5,9 @@
 #   sb3-tap sweep zoo_configs/sweeps/cpu_hopper_halfcheetah.yml --jobs 2      # rerun the same command to resume
 #   sb3-tap plot --sweep zoo_configs/sweeps/cpu_hopper_halfcheetah.yml
 name: cpu_hopper_halfcheetah
-log_folder: logs/sweeps/cpu_hopper_halfcheetah
+# Run directories live under benchmarks/results so that finished runs (result.json, evaluations.npz, config.yml)
+# are committed and a later session's sweep skips them; model zips and tensorboard events stay local (.gitignore).
+log_folder: benchmarks/results/sweeps/cpu_hopper_halfcheetah
 profile: cpu
 seeds: [0]
 datasets:
@@ -17,9 +19,9 @@ datasets:
   - sb3tap/halfcheetah/medium-replay-v0
   - [sb3tap/halfcheetah/medium-v0, sb3tap/halfcheetah/expert-v0]
 algos:
-  bc: {}
-  cql: {}
-  iql: {}
-  td3bc: {}
   tap:
     seeds: [0, 1]
+  iql: {}
+  cql: {}
+  td3bc: {}
+  bc: {}
