@@ -167,6 +167,9 @@ class KVCache:
 # Above this many keys the fused CPU kernel is as fast as the plain matmuls for float32 inference (long
 # Trajectory-Transformer windows); below it, its per-call cost dominates (measured in benchmarks/NOTES.md).
 FUSED_MIN_KEYS = 64
+# CPU training in float32 takes the fused kernel (forward + backward 2.4x faster than plain matmuls at batch 128,
+# width 128, 24 steps); in bfloat16 its backward is 3-6x slower than plain matmuls (benchmarks/NOTES.md).
+FUSED_CPU_TRAINING = True
 # torch's CPU softmax over a last dimension shorter than this takes a slow path (7x slower at 15 than at 24 keys).
 _SOFTMAX_MIN_KEYS = 16
 
@@ -226,17 +229,18 @@ def _attention(
     ``causal``: query i sees the positions up to its own (see :func:`_attention_masks` for ``group``); otherwise every
     query sees every key. Returns float32 for CPU inference (the caller casts while merging heads), else ``q``'s dtype.
 
-    On CUDA, and for float32 inference over long key sequences on CPU, this is the fused ``scaled_dot_product_attention``.
-    Elsewhere on CPU the sequences are short (a few dozen positions) and the batch of (sequence, head) pairs is large;
-    there plain batched matmuls are faster than the fused kernel (its backward is ~10x slower in training, and its
-    per-call cost dominates short inference calls) and than SDPA's own math backend (extra casts and copies).
-    Inference goes through :func:`_cpu_inference_attention`. Measured in benchmarks/NOTES.md.
+    On CUDA, for float32 training on CPU, and for float32 inference over long key sequences on CPU, this is the fused
+    ``scaled_dot_product_attention``. Elsewhere on CPU (bfloat16, and the planner's short sequences with a large batch
+    of (sequence, head) pairs) plain batched matmuls are faster than the fused kernel (its bfloat16 backward is 3-6x
+    slower, and its per-call cost dominates short inference calls) and than SDPA's own math backend (extra casts and
+    copies). Inference goes through :func:`_cpu_inference_attention`. Measured in benchmarks/NOTES.md.
     """
     queries, keys = q.shape[-2], k.shape[-2]
     masked = causal and (queries > 1 or group > 1)
     masks = _attention_masks(queries, keys, group, q.device) if masked else None
     inference = not torch.is_grad_enabled() and dropout == 0.0
-    if q.device.type != "cpu" or (inference and q.dtype == torch.float32 and keys >= FUSED_MIN_KEYS):
+    fused_on_cpu = q.dtype == torch.float32 and (keys >= FUSED_MIN_KEYS if inference else FUSED_CPU_TRAINING)
+    if q.device.type != "cpu" or fused_on_cpu:
         k, v = k.to(q.dtype), v.to(q.dtype)
         if masks is not None and queries == keys:
             return F.scaled_dot_product_attention(q, k, v, dropout_p=dropout, is_causal=True)
