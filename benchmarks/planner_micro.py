@@ -60,6 +60,8 @@ def short_softmax() -> list[tuple[str, float]]:
             return x.div_(x.sum(dim=-1, keepdim=True))
 
         rows.append((f"softmax over {keys} keys: torch.softmax", median_us(lambda s=scores: s.softmax(-1))))
+        half = scores.bfloat16()
+        rows.append((f"softmax over {keys} keys: torch.softmax in bf16", median_us(lambda s=half: s.softmax(-1))))
         rows.append((f"softmax over {keys} keys: amax/exp/sum in place", median_us(manual)))
     return rows
 
@@ -71,10 +73,13 @@ def inference_attention() -> list[tuple[str, float]]:
     mask = torch.ones(3, 12, dtype=torch.bool).tril(diagonal=9)
     bias = torch.zeros(3, 12).masked_fill_(~mask, float("-inf"))
 
-    def plain(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    def plain(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, masked: bool = True) -> torch.Tensor:
         q, k, v = (t.float().reshape(-1, t.shape[-2], 32) for t in (q, k, v))
-        weights = torch.baddbmm(bias, q, k.transpose(1, 2), alpha=32**-0.5).softmax(-1)
-        return torch.bmm(weights, v)
+        if masked:
+            scores = torch.baddbmm(bias, q, k.transpose(1, 2), alpha=32**-0.5)
+        else:
+            scores = torch.bmm(q, k.transpose(1, 2)).mul_(32**-0.5)
+        return torch.bmm(scores.softmax(-1), v)
 
     for dtype in (torch.float32, torch.bfloat16):
         qkv = (q.to(dtype), k.to(dtype), v.to(dtype))
@@ -82,25 +87,49 @@ def inference_attention() -> list[tuple[str, float]]:
         rows.append((f"attention {name}: plain float32 batched matmuls", median_us(lambda t=qkv: plain(*t))))
         fused = median_us(lambda t=qkv: F.scaled_dot_product_attention(*t, attn_mask=mask))
         rows.append((f"attention {name}: fused SDPA", fused))
+    # the Trajectory Transformer's decoding: one query per beam over a long window of cached keys
+    for keys in (16, 64, 256):
+        one = (torch.randn(64, 4, 1, 32), torch.randn(64, 4, keys, 32), torch.randn(64, 4, keys, 32))
+        plain_time = median_us(lambda t=one: plain(*t, masked=False))
+        fused_time = median_us(lambda t=one: F.scaled_dot_product_attention(*t))
+        rows.append((f"attention 1 query over {keys} keys fp32: plain", plain_time))
+        rows.append((f"attention 1 query over {keys} keys fp32: fused SDPA", fused_time))
     return rows
 
 
 def training_attention() -> list[tuple[str, float]]:
-    """Training attention (batch 128, 24 steps, causal), forward + backward: plain matmuls vs fused SDPA."""
-    q, k, v = (torch.randn(128, 4, 24, 32, requires_grad=True) for _ in range(3))
+    """Training attention (batch 128, 4 heads of 32, 24 steps, causal), forward + backward: plain matmuls vs fused SDPA."""
+    rows = []
     causal = torch.ones(24, 24, dtype=torch.bool).tril()
+    for dtype in (torch.float32, torch.bfloat16):
+        q, k, v = (torch.randn(128, 4, 24, 32, dtype=dtype, requires_grad=True) for _ in range(3))
 
-    def plain() -> None:
-        scores = (q @ k.transpose(-2, -1)) * 32**-0.5
-        (scores.masked_fill(~causal, float("-inf")).softmax(-1) @ v).sum().backward()
+        def plain(q: torch.Tensor = q, k: torch.Tensor = k, v: torch.Tensor = v) -> None:
+            scores = (q @ k.transpose(-2, -1)) * 32**-0.5
+            (scores.masked_fill(~causal, float("-inf")).softmax(-1) @ v).sum().backward()
 
-    def fused() -> None:
-        F.scaled_dot_product_attention(q, k, v, is_causal=True).sum().backward()
+        def fused(q: torch.Tensor = q, k: torch.Tensor = k, v: torch.Tensor = v) -> None:
+            F.scaled_dot_product_attention(q, k, v, is_causal=True).sum().backward()
 
-    return [
-        ("training attention fwd+bwd: plain matmuls", median_us(plain, repeats=50)),
-        ("training attention fwd+bwd: fused SDPA", median_us(fused, repeats=50)),
-    ]
+        name = str(dtype).split(".")[1]
+        rows.append((f"training attention fwd+bwd {name}: plain matmuls", median_us(plain, repeats=50)))
+        rows.append((f"training attention fwd+bwd {name}: fused SDPA", median_us(fused, repeats=50)))
+    return rows
+
+
+def packed_linear() -> list[tuple[str, float]]:
+    """A bf16 linear of the planner's decoder (768 rows, 128 -> 384): F.linear against the oneDNN-packed weight."""
+    from sb3_tap.common.transformer import PackedLinear, _packed_linears_available
+
+    rows = []
+    for n_rows in (64, 768):
+        x = torch.randn(n_rows, 128, dtype=torch.bfloat16)
+        linear = torch.nn.Linear(128, 384).to(torch.bfloat16)
+        rows.append((f"bf16 linear {n_rows} x 128 -> 384: F.linear", median_us(lambda x=x, m=linear: m(x))))
+        if _packed_linears_available():
+            packed = PackedLinear(linear)
+            rows.append((f"bf16 linear {n_rows} x 128 -> 384: packed weight", median_us(lambda x=x, m=packed: m(x))))
+    return rows
 
 
 def layer_norm() -> list[tuple[str, float]]:
@@ -119,7 +148,7 @@ def main() -> None:
     torch.set_num_threads(1)
     rows: list[tuple[str, float]] = []
     with torch.inference_mode():
-        for group in (cache_gather, short_softmax, inference_attention, layer_norm):
+        for group in (cache_gather, short_softmax, inference_attention, packed_linear, layer_norm):
             rows += group()
     rows += training_attention()
     lines = [

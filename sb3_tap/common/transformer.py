@@ -46,8 +46,8 @@ class KVCache:
     """Keys and values of every layer for a batch of sequences.
 
     Each layer's keys/values are one contiguous ``(batch, heads, length, head_dim)`` tensor, grown by concatenation:
-    a beam search reorders the cache after every step, and a contiguous gather along the batch axis is several times
-    cheaper than gathering from a strided, preallocated buffer (measured, benchmarks/NOTES.md). In CPU inference they
+    a beam search reorders the cache after every step, and a contiguous gather along the batch axis is 1.2-3x cheaper
+    than gathering from a strided, preallocated buffer (measured, benchmarks/NOTES.md). In CPU inference they
     are stored in (at least) float32, which is what the attention computes in (see :func:`_cpu_inference_attention`).
 
     A beam search that extends every cached sequence in several ways can :meth:`branch` the cache instead of repeating
@@ -351,7 +351,7 @@ class PackedLinear(nn.Module):
     """A bfloat16 :class:`~torch.nn.Linear` for CPU inference, its weight reordered once into oneDNN's blocked layout.
 
     ``F.linear`` in bfloat16 reorders the weight on every call: for the planner's small matmuls (64-768 rows of width
-    128) that is 20-30% of the call (measured in benchmarks/NOTES.md). Results are the same. ``activation="gelu"``
+    128) that is about 20% of the call (measured in benchmarks/NOTES.md). Results are the same. ``activation="gelu"``
     fuses the (exact) GELU that follows the layer into the matmul. Anything but bfloat16 CPU inference falls back to
     ``F.linear`` on the dense weight, which stays as ``weight``.
 
