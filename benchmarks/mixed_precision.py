@@ -1,0 +1,101 @@
+"""What bf16 autocast does to TAP's training losses and speed: the same run in float32 and in bfloat16.
+
+    MINARI_DATASETS_PATH=../shared/datasets python benchmarks/mixed_precision.py [--updates 1000] [--threads 1]
+
+Both runs use the CPU-sized TAP configuration of ``benchmarks/tap_hopper.py`` on sb3tap/hopper/medium-v0, the same
+seed (same initial weights and the same batches), ``--updates`` gradient updates of which the first 60% train the
+VQ-VAE and the rest the prior. The losses are SB3's logged means over each ``--log-interval`` updates; the table
+compares them at every logged point and the relative difference of the last VQ-VAE-stage and last prior-stage values.
+Writes ``benchmarks/results/mixed_precision.{csv,md}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import time
+from pathlib import Path
+
+import torch
+from stable_baselines3.common.logger import configure
+
+from sb3_tap.tap import TAP
+
+DATASET = "sb3tap/hopper/medium-v0"
+CONFIG = dict(
+    policy_kwargs=dict(n_layer=3, n_head=4, n_embd=128, code_dim=128, dropout=0.1),
+    batch_size=128,
+    learning_rate=2e-4,
+    termination_penalty=-100.0,
+)
+LOSSES = ("train/reconstruction_loss", "train/commitment_loss", "train/codebook_perplexity", "train/prior_loss")
+RESULTS = Path(__file__).parent / "results"
+
+
+def train(precision: str, updates: int, log_interval: int, seed: int, work_dir: Path) -> tuple[list[dict], float]:
+    """Train one run; return its logged rows (update, losses) and its updates per second."""
+    folder = work_dir / precision
+    model = TAP("MlpPolicy", DATASET, seed=seed, prior_start=0.6, mixed_precision=precision == "bf16", verbose=0, **CONFIG)
+    model.set_logger(configure(str(folder), ["csv"]))
+    start = time.perf_counter()
+    model.learn(updates, log_interval=log_interval)
+    rate = updates / (time.perf_counter() - start)
+    with open(folder / "progress.csv", newline="") as handle:
+        rows = [
+            {"update": int(float(row["train/n_updates"]))} | {key: float(row[key]) for key in LOSSES if row.get(key)}
+            for row in csv.DictReader(handle)
+        ]
+    return rows, rate
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--updates", type=int, default=1000)
+    parser.add_argument("--log-interval", type=int, default=100)
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--work-dir", type=Path, default=Path("logs/benchmark_mixed_precision"))
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    runs = {}
+    for precision in ("fp32", "bf16"):
+        runs[precision] = train(precision, args.updates, args.log_interval, args.seed, args.work_dir)
+        print(f"{precision}: {runs[precision][1]:.2f} updates/s", flush=True)
+    (fp32_rows, fp32_rate), (bf16_rows, bf16_rate) = runs["fp32"], runs["bf16"]
+    RESULTS.mkdir(exist_ok=True)
+    with open(RESULTS / "mixed_precision.csv", "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["update", "loss", "fp32", "bf16"])
+        for a, b in zip(fp32_rows, bf16_rows, strict=True):
+            for key in LOSSES:
+                if key in a and key in b:
+                    writer.writerow([a["update"], key, a[key], b[key]])
+    lines = [
+        "# TAP training in float32 and in bfloat16 autocast",
+        "",
+        f"`python benchmarks/mixed_precision.py --updates {args.updates}`: {DATASET}, width 128 x 3 layers, batch 128, "
+        f"same seed, the first 60% of the updates on the VQ-VAE, then the prior; {args.threads} torch thread(s), "
+        f"torch {torch.__version__}, 1-min load {os.getloadavg()[0]:.1f} at write time (2 shared cores).",
+        "",
+        f"Speed: fp32 {fp32_rate:.2f} updates/s, bf16 {bf16_rate:.2f} updates/s ({bf16_rate / fp32_rate:.2f}x).",
+        "",
+        "| update | " + " | ".join(f"{key.split('/')[1]} fp32 / bf16" for key in LOSSES) + " |",
+        "|---|" + "---|" * len(LOSSES),
+    ]
+    for a, b in zip(fp32_rows, bf16_rows, strict=True):
+        cells = [f"{a[key]:.4g} / {b[key]:.4g}" if key in a and key in b else "-" for key in LOSSES]
+        lines.append(f"| {a['update']} | " + " | ".join(cells) + " |")
+    last_vq = [(a, b) for a, b in zip(fp32_rows, bf16_rows, strict=True) if "train/reconstruction_loss" in a]
+    last_prior = [(a, b) for a, b in zip(fp32_rows, bf16_rows, strict=True) if "train/prior_loss" in a]
+    lines.append("")
+    for name, pairs, key in (("reconstruction", last_vq, LOSSES[0]), ("prior", last_prior, LOSSES[3])):
+        if pairs:
+            a, b = pairs[-1]
+            lines.append(f"Last {name} loss: fp32 {a[key]:.4g}, bf16 {b[key]:.4g} (bf16 {100 * (b[key] / a[key] - 1):+.1f}%).")
+    (RESULTS / "mixed_precision.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
