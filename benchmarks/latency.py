@@ -485,14 +485,15 @@ def write_markdown(rows: list[dict], accuracy: dict | None, threads: int, path: 
         "",
         "## Decision time against D = S + A (Figure 1b)",
         "",
-        "| D | S+A | TAP fp32 | TAP bf16 | TT fp32 | TT / TAP bf16 |",
+        "| D | S+A | TAP fp32 | TAP bf16 | TT fp32 | TT fp32 / TAP fp32 (CPU time) |",
         "|---|---|---|---|---|---|",
     ]
     for D, (s, a) in DIMS.items():
         tap32 = first(select(rows, planner="TAP", sweep="dim", D=D, precision="fp32"))
         tap16 = first(select(rows, planner="TAP", sweep="dim", D=D, precision="bf16"))
         tt = first(select(rows, planner="TT", sweep="dim", D=D))
-        ratio = f"{float(tt['median_ms']) / float(tap16['median_ms']):.0f}x" if tt and tap16 else "-"
+        # CPU time: both run on one thread, and TT's long decisions share the cores with other jobs more often
+        ratio = f"{float(tt['median_cpu_ms']) / float(tap32['median_cpu_ms']):.0f}x" if tt and tap32 else "-"
         lines.append(f"| {D} | {s}+{a} | {fmt(tap32)} | {fmt(tap16)} | {fmt(tt)} | {ratio} |")
     lines += ["", "## TAP: planning horizon (hopper)", "", "| H | fp32 | bf16 |", "|---|---|---|"]
     for horizon in HORIZONS:

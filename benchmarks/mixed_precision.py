@@ -19,16 +19,13 @@ from pathlib import Path
 
 import torch
 from stable_baselines3.common.logger import configure
+from tap_hopper import CONFIG as HOPPER_CONFIG  # the script's folder is on sys.path
+from tap_hopper import DATASET
 
 from sb3_tap.tap import TAP
 
-DATASET = "sb3tap/hopper/medium-v0"
-CONFIG = dict(
-    policy_kwargs=dict(n_layer=3, n_head=4, n_embd=128, code_dim=128, dropout=0.1),
-    batch_size=128,
-    learning_rate=2e-4,
-    termination_penalty=-100.0,
-)
+# the CPU-sized configuration of benchmarks/tap_hopper.py; precision is what this script varies
+CONFIG = {key: value for key, value in HOPPER_CONFIG.items() if key != "mixed_precision"}
 LOSSES = ("train/reconstruction_loss", "train/commitment_loss", "train/codebook_perplexity", "train/prior_loss")
 RESULTS = Path(__file__).parent / "results"
 
