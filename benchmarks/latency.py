@@ -562,15 +562,15 @@ def plot(rows: list[dict], path: Path) -> None:
             continue
         measured = [r for r in series if r["status"] == "measured"]
         d = [int(r["D"]) for r in measured]
-        median = np.array([float(r["median_ms"]) for r in measured]) / 1000
-        low = median - np.array([float(r["q25_ms"]) for r in measured]) / 1000
-        high = np.array([float(r["q75_ms"]) for r in measured]) / 1000 - median
-        line = axis.errorbar(d, median, yerr=[low, high], fmt=style, capsize=3, label=f"{planner} {precision}")
+        # process CPU time: one thread each, so it is the decision's compute; TT's minutes-long decisions shared the
+        # two cores with other jobs, which inflates their wall time (both are in latency.md)
+        median = np.array([float(r["median_cpu_ms"]) for r in measured]) / 1000
+        line = axis.plot(d, median, style, label=f"{planner} {precision}")
         guessed = [r for r in series if r["status"] == "extrapolated"]
         if guessed and measured:
             axis.plot(
                 [d[-1]] + [int(r["D"]) for r in guessed],
-                [median[-1]] + [float(r["median_ms"]) / 1000 for r in guessed],
+                [median[-1]] + [float(r["median_cpu_ms"]) / 1000 for r in guessed],
                 linestyle=":",
                 marker="o",
                 markerfacecolor="none",
@@ -583,7 +583,7 @@ def plot(rows: list[dict], path: Path) -> None:
     axis.set_xticklabels([str(d) for d in DIMS])
     axis.minorticks_off()
     axis.set_xlabel("state + action dimension D")
-    axis.set_ylabel("decision time (s)")
+    axis.set_ylabel("CPU time per decision (s)")
     axis.set_title("Decision latency, CPU, 1 thread (B=64, E=4, H=15, width 128)", fontsize=9)
     axis.grid(True, which="major", alpha=0.3)
     axis.legend(fontsize=8)
