@@ -6,7 +6,7 @@ dimensions (CQL evaluates its critics on ``(batch, n_actions, dim)`` inputs).
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, TypeVar
 
 import torch
 from stable_baselines3.common.distributions import DiagGaussianDistribution, SquashedDiagGaussianDistribution
@@ -243,7 +243,10 @@ def set_learning_rate(optimizer: torch.optim.Optimizer, learning_rate: float) ->
         group["lr"] = learning_rate
 
 
-def freeze(module: nn.Module) -> nn.Module:
+ModuleT = TypeVar("ModuleT", bound=nn.Module)
+
+
+def freeze(module: ModuleT) -> ModuleT:
     """Turn off gradients of a target network (updated by Polyak averaging only) and return it."""
     module.requires_grad_(False)
     return module

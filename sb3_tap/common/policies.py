@@ -22,6 +22,9 @@ class OfflinePolicy(BasePolicy):
         when False, ``predict`` clips the actions to the bounds
     """
 
+    obs_mean: torch.Tensor  # buffers
+    obs_std: torch.Tensor
+
     def __init__(self, observation_space: spaces.Space, action_space: spaces.Space, squash_output: bool = False) -> None:
         if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
             raise ValueError(f"expected a flat Box observation space, got {observation_space}")

@@ -12,10 +12,13 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from typing import TypeVar
 
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+ModuleT = TypeVar("ModuleT", bound=nn.Module)
 
 
 @dataclass
@@ -374,7 +377,7 @@ class PackedLinear(nn.Module):
         return torch.ops.mkldnn._linear_pointwise(x, self._packed, self.bias, self.activation, [], algorithm)
 
 
-def pack_linears_for_cpu_inference(module: nn.Module) -> nn.Module:
+def pack_linears_for_cpu_inference(module: ModuleT) -> ModuleT:
     """Swap every bfloat16 linear of ``module`` (in place) for a :class:`PackedLinear`, fusing ``Linear, GELU`` pairs.
 
     For inference-only copies (the planner's bfloat16 modules): a no-op where oneDNN's packed linear is unavailable,
@@ -415,7 +418,8 @@ def configure_adamw(
     betas: tuple[float, float] = (0.9, 0.95),
 ) -> torch.optim.AdamW:
     """AdamW with weight decay on the weights of linear layers only (not biases, LayerNorms, embeddings, codebooks)."""
-    decay, no_decay = [], []
+    decay: list[nn.Parameter] = []
+    no_decay: list[nn.Parameter] = []
     for module in model.modules():
         for name, parameter in module.named_parameters(recurse=False):
             if not parameter.requires_grad:

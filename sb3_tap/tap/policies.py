@@ -46,6 +46,9 @@ class TAPPolicy(OfflinePolicy):
     :param mixed_precision: plan under bfloat16 autocast
     """
 
+    token_mean: torch.Tensor  # buffers
+    token_std: torch.Tensor
+
     def __init__(
         self,
         observation_space: spaces.Space,
@@ -152,9 +155,9 @@ class TAPPolicy(OfflinePolicy):
             # casts were a fifth of the planning time); training invalidates the copies. Their linears' weights are
             # also packed once for oneDNN (see PackedLinear).
             if self._bf16_modules is None:
-                self._bf16_modules = tuple(
-                    pack_linears_for_cpu_inference(copy.deepcopy(m).to(torch.bfloat16).eval())
-                    for m in (self.vqvae, self.prior)
+                self._bf16_modules = (
+                    pack_linears_for_cpu_inference(copy.deepcopy(self.vqvae).to(torch.bfloat16).eval()),
+                    pack_linears_for_cpu_inference(copy.deepcopy(self.prior).to(torch.bfloat16).eval()),
                 )
             vqvae, prior = self._bf16_modules
         return LatentPlanner(vqvae, prior, self.token_mean, self.token_std, self.planner_config)

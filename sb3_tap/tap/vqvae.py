@@ -32,6 +32,10 @@ class EMAVectorQuantizer(nn.Module):
     :param dead_threshold: EMA cluster size under which a code counts as dead
     """
 
+    embedding: torch.Tensor  # buffers (EMA codebook)
+    cluster_size: torch.Tensor
+    embedding_sum: torch.Tensor
+
     def __init__(
         self,
         n_codes: int,

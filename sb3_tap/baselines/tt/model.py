@@ -121,6 +121,8 @@ class TrajectoryGPT(nn.Module):
     :param dropout: dropout probability (embeddings, attention, residuals)
     """
 
+    dimension_offsets: torch.Tensor  # buffer
+
     def __init__(
         self,
         obs_dim: int,
