@@ -170,7 +170,7 @@ class KVCache:
 # Above this many keys the fused CPU kernel is as fast as the plain matmuls for float32 inference (long
 # Trajectory-Transformer windows); below it, its per-call cost dominates (measured in benchmarks/NOTES.md).
 FUSED_MIN_KEYS = 64
-# CPU training in float32 takes the fused kernel (forward + backward 2.4x faster than plain matmuls at batch 128,
+# CPU training in float32 takes the fused kernel (forward + backward 1.7-2.4x faster than plain matmuls at batch 128,
 # width 128, 24 steps); in bfloat16 its backward is 3-6x slower than plain matmuls (benchmarks/NOTES.md).
 FUSED_CPU_TRAINING = True
 # torch's CPU softmax over a last dimension shorter than this takes a slow path (7x slower at 15 than at 24 keys).
