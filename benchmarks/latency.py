@@ -196,14 +196,22 @@ def summary_row(
     )
 
 
+def use_unpacked_bf16_copies(policy: TAPPolicy) -> tuple[Any, Any]:
+    """Make the policy plan with plain bfloat16 copies of its VQ-VAE and prior (no oneDNN packing); returns them."""
+    policy._bf16_modules = (
+        copy.deepcopy(policy.vqvae).to(torch.bfloat16).eval(),
+        copy.deepcopy(policy.prior).to(torch.bfloat16).eval(),
+    )
+    return policy._bf16_modules
+
+
 def compile_blocks(policy: TAPPolicy) -> None:
     """Plan with plain bfloat16 copies whose transformer blocks' forwards go through ``torch.compile``.
 
     The copies are not packed (inductor generates its own matmul calls and fuses the elementwise work around them);
     ``dynamic=True`` because the first step decodes a varying number of distinct codes and the caches grow per step.
     """
-    policy._bf16_modules = tuple(copy.deepcopy(m).to(torch.bfloat16).eval() for m in (policy.vqvae, policy.prior))
-    vqvae, prior = policy._bf16_modules
+    vqvae, prior = use_unpacked_bf16_copies(policy)
     for transformer in (vqvae.decoder, prior.transformer):
         for block in transformer.blocks:
             block.forward = torch.compile(block.forward, dynamic=True)
@@ -240,7 +248,7 @@ def design_variant(policy: TAPPolicy, variant: str) -> None:
         # fp32 CPU inference takes the fused kernel from FUSED_MIN_KEYS keys on: force one path for every call
         transformer_module.FUSED_MIN_KEYS = 10**9 if variant == "plain-attention" else 0
     elif variant == "unpacked":
-        policy._bf16_modules = tuple(copy.deepcopy(m).to(torch.bfloat16).eval() for m in (policy.vqvae, policy.prior))
+        use_unpacked_bf16_copies(policy)
     elif variant == "autocast":
         # fp32 weights with bf16 autocast around the whole decision, instead of bf16 weight copies
         policy.mixed_precision = False

@@ -6,12 +6,14 @@ dimensions (CQL evaluates its critics on ``(batch, n_actions, dim)`` inputs).
 
 from __future__ import annotations
 
-from typing import Literal, TypeVar
+from typing import Literal
 
 import torch
 from stable_baselines3.common.distributions import DiagGaussianDistribution, SquashedDiagGaussianDistribution
 from stable_baselines3.common.torch_layers import create_mlp
 from torch import nn
+
+from sb3_tap.common.transformer import ModuleT
 
 
 def forward_fp32_head(net: nn.Sequential, inputs: torch.Tensor, n_head_modules: int = 1) -> torch.Tensor:
@@ -241,9 +243,6 @@ def set_learning_rate(optimizer: torch.optim.Optimizer, learning_rate: float) ->
     """
     for group in optimizer.param_groups:
         group["lr"] = learning_rate
-
-
-ModuleT = TypeVar("ModuleT", bound=nn.Module)
 
 
 def freeze(module: ModuleT) -> ModuleT:
