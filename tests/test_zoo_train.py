@@ -137,7 +137,7 @@ def interrupt_training(monkeypatch: pytest.MonkeyPatch, at: int) -> None:
     monkeypatch.setattr(train_module, "_callbacks", with_interrupt)
 
 
-@pytest.mark.parametrize("how", ["resume", "run-dir"])
+@pytest.mark.parametrize("how", ["resume", "run-dir", "moved"])
 def test_resume_after_interruption(
     tiny_dataset_id: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], how: str
 ) -> None:
@@ -154,12 +154,17 @@ def test_resume_after_interruption(
     assert main(["train", "--resume", str(run_dir), "-n", "50"]) == 2
     assert "cannot be combined with n_timesteps" in capsys.readouterr().err
 
+    if how == "moved":  # a run directory moved between sessions resumes (and logs) in its new place
+        original, run_dir = run_dir, tmp_path / "elsewhere" / "run"
+        run_dir.parent.mkdir()
+        original.rename(run_dir)
+        run = RunDir(run_dir)
     again = (
         ["train", "--resume", str(run_dir)]
-        if how == "resume"
+        if how in ("resume", "moved")
         else train_args(tiny_dataset_id, tmp_path, "--run-dir", str(run_dir))
     )
-    assert main([*again, "--no-progress", "--verbose", "0"] if how == "resume" else again) == 0
+    assert main([*again, "--no-progress", "--verbose", "0"] if how != "run-dir" else again) == 0
     assert "warning" not in capsys.readouterr().err  # same command, same hyper-parameters
     result = json.loads(run.result_file.read_text())
     assert result["n_timesteps"] == 30
@@ -170,6 +175,8 @@ def test_resume_after_interruption(
     assert len((run_dir / "command.txt").read_text().splitlines()) == 2
     tensorboard_runs = list((run_dir / "tensorboard").iterdir())
     assert [path.name for path in tensorboard_runs] == ["tap_1"]  # the resumed session logs into the same run
+    if how == "moved":
+        assert not original.exists()  # nothing written to where the run used to be
 
     # a complete run is left alone
     assert main(["train", "--resume", str(run_dir), "--verbose", "0"]) == 0

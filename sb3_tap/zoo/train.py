@@ -236,9 +236,12 @@ def _build_model(plan: _Plan, options: TrainOptions, tensorboard_log: str) -> An
     cls = get_algo_class(plan.algo)
     if plan.checkpoint is not None:
         try:
-            return cls.load(plan.checkpoint, dataset=plan.datasets, device=options.device)
+            model = cls.load(plan.checkpoint, dataset=plan.datasets, device=options.device)
         except (ValueError, OSError, KeyError) as error:
             raise ZooError(f"cannot load checkpoint {plan.checkpoint}: {error}") from error
+        # The checkpoint remembers where its events went; a run directory that was moved (or a changed -tb) logs here.
+        model.tensorboard_log = tensorboard_log
+        return model
     kwargs = constructor_kwargs(plan.hyperparams)
     try:
         return cls(
