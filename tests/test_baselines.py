@@ -337,6 +337,10 @@ def test_save_load_round_trip(algorithm: type[OfflineAlgorithm], tiny_dataset_id
     loaded_actions, _ = loaded.predict(states, deterministic=True)
     np.testing.assert_array_equal(loaded_actions, actions)
     torch.testing.assert_close(loaded.policy.obs_mean, model.policy.obs_mean)
+    # SB3's policy-only save / load, for acting
+    model.policy.save(tmp_path / "policy.pt")
+    policy = type(model.policy).load(tmp_path / "policy.pt")
+    np.testing.assert_array_equal(policy.predict(states, deterministic=True)[0], actions)
 
     # resuming needs the dataset; the optimizers' state came back with the weights
     resumed = algorithm.load(tmp_path / "model", dataset=tiny_dataset_id)

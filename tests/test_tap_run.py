@@ -85,6 +85,10 @@ def test_save_load_round_trip_gives_identical_actions(tiny_dataset_id: str, tmp_
     assert loaded.policy.planner_config == model.policy.planner_config
     torch.testing.assert_close(loaded.policy.token_std, model.policy.token_std)
     assert loaded.dataset_ids == [tiny_dataset_id]
+    # SB3's policy-only save / load gives the same plans (normalisation and planner settings travel with it)
+    model.policy.save(tmp_path / "tap_policy.pt")
+    policy = type(model.policy).load(tmp_path / "tap_policy.pt")
+    np.testing.assert_array_equal(policy.predict(observations, deterministic=True)[0], before)
     # optimizer states come back, so training can resume with the dataset given again
     assert loaded.policy.optimizer.state_dict()["state"]
     resumed = TAP.load(tmp_path / "tap.zip", dataset=tiny_dataset_id)

@@ -234,6 +234,10 @@ def test_save_load_gives_identical_actions(tiny_dataset_id: str, tmp_path: Path)
     assert torch.equal(loaded.policy.discretizer.edges, model.policy.discretizer.edges)
     assert loaded.policy.planner == model.policy.planner
     np.testing.assert_array_equal(loaded.predict(observations, deterministic=True)[0], actions)
+    # SB3's policy-only save / load (for acting; the discretizer edges are buffers of the policy)
+    model.policy.save(tmp_path / "tt_policy.pt")
+    policy = type(model.policy).load(tmp_path / "tt_policy.pt")
+    np.testing.assert_array_equal(policy.predict(observations, deterministic=True)[0], actions)
 
 
 def test_latency_helper_runs_at_d14_with_random_weights() -> None:

@@ -38,6 +38,9 @@ class OfflinePolicy(BasePolicy):
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         data.pop("normalize_images", None)  # an argument of SB3's policies, not of this one
+        # As in SB3's own policies: a policy saved and loaded on its own (``policy.save`` / ``Policy.load``) is for
+        # acting, its optimizers get a zero learning rate; the algorithm's ``load`` restores training state.
+        data["lr_schedule"] = self._dummy_schedule
         return data
 
     @property
