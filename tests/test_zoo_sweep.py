@@ -8,10 +8,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 import yaml
 
 from sb3_tap.zoo.__main__ import main
+from sb3_tap.zoo.plots import curves_markdown, find_runs
 from sb3_tap.zoo.runs import RunDir
 from sb3_tap.zoo.sweep import flatten_params, load_sweep
 from sb3_tap.zoo.tables import ResultRow, dataset_labels, markdown_table
@@ -107,6 +109,32 @@ def test_sweep_table_and_resume(
     for name in ("learning_curves.png", "scores.png"):
         data = (tmp_path / "plots" / name).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
+    assert "| mean of the last 3 |" in (tmp_path / "plots" / "learning_curves.md").read_text()
+
+
+def fake_run(folder: Path, algo: str, seed: int, timesteps: list[int], scores: list[float]) -> None:
+    """A run directory with only what the learning curves read: args.yml and evaluations.npz (2 episodes each)."""
+    path = folder / algo / f"sb3tap-hopper-medium-replay-v0_seed{seed}"
+    path.mkdir(parents=True)
+    (path / "args.yml").write_text(yaml.safe_dump({"algo": algo, "datasets": ["sb3tap/hopper/medium-replay-v0"]}))
+    episodes = np.asarray([[score - 1.0, score + 1.0] for score in scores])
+    np.savez(path / "evaluations.npz", timesteps=np.asarray(timesteps), results=episodes, normalized_scores=episodes)
+
+
+def test_learning_curves_markdown(tmp_path: Path) -> None:
+    fake_run(tmp_path, "iql", 0, [10, 20, 30, 40], [10.0, 20.0, 30.0, 40.0])
+    fake_run(tmp_path, "iql", 1, [10, 20, 30, 40], [20.0, 30.0, 40.0, 50.0])
+    fake_run(tmp_path, "bc", 0, [20, 40], [5.0, 7.0])
+    text = curves_markdown(find_runs(tmp_path))
+    assert text is not None
+    lines = text.splitlines()
+    assert "## Hopper Medium-Replay" in lines
+    assert "| updates | BC (1 seed) | IQL (2 seeds) |" in lines
+    assert "| 10 | — | 15.0 ± 5.0 |" in lines  # BC did not evaluate at 10
+    assert "| 40 | 7.0 | 45.0 ± 5.0 |" in lines
+    # last 3 evaluations of each seed: IQL (20+30+40)/3 = 30 and (30+40+50)/3 = 40; BC has only 2: (5+7)/2
+    assert "| mean of the last 3 | 6.0 | 35.0 ± 5.0 |" in lines
+    assert curves_markdown(find_runs(tmp_path / "nothing")) is None
 
 
 def test_sweep_parallel_jobs(tiny_dataset_id: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

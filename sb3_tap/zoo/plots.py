@@ -3,6 +3,10 @@
 - ``learning_curves.png``: one panel per dataset, one line per algorithm: the mean over seeds of each evaluation's mean
   normalised score against gradient updates, shaded +- one standard error across seeds (updates evaluated by every
   seed of the algorithm only).
+- ``learning_curves.md``: the same curves as markdown tables (one per dataset: a row per evaluated update count, a
+  column per algorithm, mean +- s.e. over the seeds that evaluated it) with a last row averaging each seed's last
+  ``LAST_EVALUATIONS`` evaluations: a steadier figure than the final evaluation alone when scores swing between
+  evaluations.
 - ``scores.png``: the final normalised scores of ``results.csv``, grouped by dataset, one bar per algorithm, error bars
   +- one standard error across seeds.
 
@@ -20,7 +24,9 @@ import numpy as np
 from sb3_tap.zoo.errors import ZooError
 from sb3_tap.zoo.registry import display_name
 from sb3_tap.zoo.runs import RunDir
-from sb3_tap.zoo.tables import dataset_labels, read_csv, score_cells
+from sb3_tap.zoo.tables import dataset_labels, read_csv, score_cell, score_cells
+
+LAST_EVALUATIONS = 3
 
 
 def _pyplot() -> Any:
@@ -105,6 +111,31 @@ def plot_learning_curves(runs: Sequence[RunDir], path: str | Path) -> Path | Non
     return Path(path)
 
 
+def curves_markdown(runs: Sequence[RunDir], last: int = LAST_EVALUATIONS) -> str | None:
+    """The learning curves as markdown tables (see the module docstring); None when no run has normalised scores.
+
+    :param runs: run directories
+    :param last: how many final evaluations of each seed the last row averages
+    """
+    curves = learning_curves(runs)
+    if not curves:
+        return None
+    lines = ["# Learning curves", "", "D4RL normalised score (x100) of each evaluation; mean ± s.e. over seeds.", ""]
+    for label, by_algo in sorted(curves.items()):
+        algos = list(by_algo)
+        names = [f"{display_name(algo)} ({len(by_algo[algo])} seed{'s' if len(by_algo[algo]) > 1 else ''})" for algo in algos]
+        lines += [f"## {label}", "", "| updates | " + " | ".join(names) + " |", "|---|" + "---|" * len(algos)]
+        for step in sorted({int(t) for seeds in by_algo.values() for timesteps, _ in seeds for t in timesteps}):
+            cells = []
+            for algo in algos:
+                values = [float(s[list(t).index(step)]) for t, s in by_algo[algo] if step in t]
+                cells.append(score_cell(values) if len(values) == len(by_algo[algo]) else "—")
+            lines.append(f"| {step:,} | " + " | ".join(cells) + " |")
+        tails = [score_cell([float(np.mean(s[-last:])) for _, s in by_algo[algo]]) for algo in algos]
+        lines += [f"| mean of the last {last} | " + " | ".join(tails) + " |", ""]
+    return "\n".join(lines)
+
+
 def plot_scores(results_csv: str | Path, path: str | Path) -> Path | None:
     """Write the bar chart of a ``results.csv``; returns its path (None when it has no scores).
 
@@ -141,7 +172,7 @@ def plot_scores(results_csv: str | Path, path: str | Path) -> Path | None:
 
 
 def plot_folder(log_folder: str | None = None, sweep_file: str | None = None, output: str | None = None) -> list[Path]:
-    """Write ``learning_curves.png`` (and ``scores.png`` when there is a ``results.csv``); returns the files written.
+    """Write ``learning_curves.png`` and ``.md`` (and ``scores.png`` when there is a ``results.csv``); returns the files.
 
     :param log_folder: folder searched for run directories (and its ``results.csv``)
     :param sweep_file: a sweep file instead: its ``log_folder``
@@ -162,9 +193,13 @@ def plot_folder(log_folder: str | None = None, sweep_file: str | None = None, ou
     destination = Path(output) if output else folder
     destination.mkdir(parents=True, exist_ok=True)
     written = []
-    curves = plot_learning_curves(find_runs(folder), destination / "learning_curves.png")
+    runs = find_runs(folder)
+    curves = plot_learning_curves(runs, destination / "learning_curves.png")
     if curves is not None:
         written.append(curves)
+        table = destination / "learning_curves.md"
+        table.write_text(curves_markdown(runs) or "")
+        written.append(table)
     if (folder / "results.csv").is_file():
         bars = plot_scores(folder / "results.csv", destination / "scores.png")
         if bars is not None:

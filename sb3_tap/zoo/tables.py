@@ -191,7 +191,8 @@ def _mean_se(values: Sequence[float]) -> tuple[float, float | None]:
     return float(array.mean()), se
 
 
-def _cell(values: Sequence[float] | None, bold: bool) -> str:
+def score_cell(values: Sequence[float] | None, bold: bool = False) -> str:
+    """``mean ± s.e.`` of per-seed scores (the mean alone for one seed, a dash for none), bold when asked."""
     if not values:
         return "—"
     mean, se = _mean_se(values)
@@ -222,7 +223,7 @@ def markdown_table(
         row = {algo: cells.get((dataset, environment, algo)) for algo in algos}
         means = {algo: _mean_se(values)[0] for algo, values in row.items() if values}
         best = max(means.values()) if means else None
-        row_cells = [_cell(row[algo], best is not None and means.get(algo) == best) for algo in algos]
+        row_cells = [score_cell(row[algo], best is not None and means.get(algo) == best) for algo in algos]
         lines.append(f"| {dataset} | {environment} | " + " | ".join(row_cells) + " |")
     mean_cells = []
     for algo in algos:
