@@ -13,7 +13,7 @@ import pytest
 import yaml
 
 from sb3_tap.zoo.__main__ import main
-from sb3_tap.zoo.plots import curves_markdown, find_runs
+from sb3_tap.zoo.plots import curves_markdown, find_runs, learning_curves
 from sb3_tap.zoo.runs import RunDir
 from sb3_tap.zoo.sweep import flatten_params, load_sweep
 from sb3_tap.zoo.tables import ResultRow, dataset_labels, markdown_table
@@ -125,7 +125,7 @@ def test_learning_curves_markdown(tmp_path: Path) -> None:
     fake_run(tmp_path, "iql", 0, [10, 20, 30, 40], [10.0, 20.0, 30.0, 40.0])
     fake_run(tmp_path, "iql", 1, [10, 20, 30, 40], [20.0, 30.0, 40.0, 50.0])
     fake_run(tmp_path, "bc", 0, [20, 40], [5.0, 7.0])
-    text = curves_markdown(find_runs(tmp_path))
+    text = curves_markdown(learning_curves(find_runs(tmp_path)))
     assert text is not None
     lines = text.splitlines()
     assert "## Hopper Medium-Replay" in lines
@@ -134,7 +134,9 @@ def test_learning_curves_markdown(tmp_path: Path) -> None:
     assert "| 40 | 7.0 | 45.0 ± 5.0 |" in lines
     # last 3 evaluations of each seed: IQL (20+30+40)/3 = 30 and (30+40+50)/3 = 40; BC has only 2: (5+7)/2
     assert "| mean of the last 3 | 6.0 | 35.0 ± 5.0 |" in lines
-    assert curves_markdown(find_runs(tmp_path / "nothing")) is None
+    assert curves_markdown(learning_curves(find_runs(tmp_path / "nothing"))) is None
+    with pytest.raises(ValueError, match="last must be a positive number of evaluations, got 0"):
+        curves_markdown(learning_curves(find_runs(tmp_path)), last=0)
 
 
 def test_sweep_parallel_jobs(tiny_dataset_id: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -48,12 +48,19 @@ def find_runs(folder: str | Path) -> list[RunDir]:
     return [RunDir(path.parent) for path in sorted(Path(folder).rglob("args.yml")) if RunDir(path.parent).is_run()]
 
 
-def learning_curves(runs: Sequence[RunDir]) -> dict[str, dict[str, list[tuple[np.ndarray, np.ndarray]]]]:
+Curves = dict[str, dict[str, list[tuple[np.ndarray, np.ndarray]]]]  # dataset label -> algorithm -> per-seed curves
+
+
+def _series_name(algo: str, n_seeds: int) -> str:
+    return f"{display_name(algo)} ({n_seeds} seed{'s' if n_seeds > 1 else ''})"
+
+
+def learning_curves(runs: Sequence[RunDir]) -> Curves:
     """Per dataset label and algorithm, the ``(timesteps, mean normalised score)`` curve of every seed.
 
     :param runs: run directories (those without ``normalized_scores`` in their ``evaluations.npz`` are skipped)
     """
-    curves: dict[str, dict[str, list[tuple[np.ndarray, np.ndarray]]]] = {}
+    curves: Curves = {}
     for run in runs:
         if not run.evaluations_file.is_file():
             continue
@@ -78,13 +85,12 @@ def _mean_band(seed_curves: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.nda
     return common, mean, se
 
 
-def plot_learning_curves(runs: Sequence[RunDir], path: str | Path) -> Path | None:
-    """Write the learning-curve figure; returns its path (None when no run has normalised scores).
+def plot_learning_curves(curves: Curves, path: str | Path) -> Path | None:
+    """Write the learning-curve figure; returns its path (None when there are no curves).
 
-    :param runs: run directories
+    :param curves: from :func:`learning_curves`
     :param path: PNG file
     """
-    curves = learning_curves(runs)
     if not curves:
         return None
     plt = _pyplot()
@@ -95,8 +101,8 @@ def plot_learning_curves(runs: Sequence[RunDir], path: str | Path) -> Path | Non
     for axis, (label, by_algo) in zip(axes.flat, sorted(curves.items()), strict=False):
         for algo, seed_curves in by_algo.items():
             timesteps, mean, se = _mean_band(seed_curves)
-            name = f"{display_name(algo)} ({len(seed_curves)} seed{'s' if len(seed_curves) > 1 else ''})"
-            line = axis.plot(timesteps, mean, marker="o" if len(timesteps) < 3 else None, label=name)[0]
+            series = _series_name(algo, len(seed_curves))
+            line = axis.plot(timesteps, mean, marker="o" if len(timesteps) < 3 else None, label=series)[0]
             axis.fill_between(timesteps, mean - se, mean + se, color=line.get_color(), alpha=0.2)
         axis.set_title(label)
         axis.set_xlabel("gradient updates")
@@ -111,24 +117,25 @@ def plot_learning_curves(runs: Sequence[RunDir], path: str | Path) -> Path | Non
     return Path(path)
 
 
-def curves_markdown(runs: Sequence[RunDir], last: int = LAST_EVALUATIONS) -> str | None:
-    """The learning curves as markdown tables (see the module docstring); None when no run has normalised scores.
+def curves_markdown(curves: Curves, last: int = LAST_EVALUATIONS) -> str | None:
+    """The learning curves as markdown tables (see the module docstring); None when there are no curves.
 
-    :param runs: run directories
+    :param curves: from :func:`learning_curves`
     :param last: how many final evaluations of each seed the last row averages
     """
-    curves = learning_curves(runs)
+    if last < 1:
+        raise ValueError(f"last must be a positive number of evaluations, got {last}")
     if not curves:
         return None
     lines = ["# Learning curves", "", "D4RL normalised score (x100) of each evaluation; mean ± s.e. over seeds.", ""]
     for label, by_algo in sorted(curves.items()):
         algos = list(by_algo)
-        names = [f"{display_name(algo)} ({len(by_algo[algo])} seed{'s' if len(by_algo[algo]) > 1 else ''})" for algo in algos]
+        names = [_series_name(algo, len(by_algo[algo])) for algo in algos]
         lines += [f"## {label}", "", "| updates | " + " | ".join(names) + " |", "|---|" + "---|" * len(algos)]
         for step in sorted({int(t) for seeds in by_algo.values() for timesteps, _ in seeds for t in timesteps}):
             cells = []
             for algo in algos:
-                values = [float(s[list(t).index(step)]) for t, s in by_algo[algo] if step in t]
+                values = [float(scores[timesteps == step][0]) for timesteps, scores in by_algo[algo] if step in timesteps]
                 cells.append(score_cell(values) if len(values) == len(by_algo[algo]) else "—")
             lines.append(f"| {step:,} | " + " | ".join(cells) + " |")
         tails = [score_cell([float(np.mean(s[-last:])) for _, s in by_algo[algo]]) for algo in algos]
@@ -193,13 +200,13 @@ def plot_folder(log_folder: str | None = None, sweep_file: str | None = None, ou
     destination = Path(output) if output else folder
     destination.mkdir(parents=True, exist_ok=True)
     written = []
-    runs = find_runs(folder)
-    curves = plot_learning_curves(runs, destination / "learning_curves.png")
-    if curves is not None:
-        written.append(curves)
-        table = destination / "learning_curves.md"
-        table.write_text(curves_markdown(runs) or "")
-        written.append(table)
+    curves = learning_curves(find_runs(folder))
+    figure = plot_learning_curves(curves, destination / "learning_curves.png")
+    tables = curves_markdown(curves)
+    if figure is not None and tables is not None:
+        written.append(figure)
+        (destination / "learning_curves.md").write_text(tables)
+        written.append(destination / "learning_curves.md")
     if (folder / "results.csv").is_file():
         bars = plot_scores(folder / "results.csv", destination / "scores.png")
         if bars is not None:
