@@ -139,6 +139,18 @@ def test_learning_curves_markdown(tmp_path: Path) -> None:
         curves_markdown(learning_curves(find_runs(tmp_path)), last=0)
 
 
+def test_plot_finished_only(tmp_path: Path) -> None:
+    fake_run(tmp_path, "iql", 0, [10, 20], [10.0, 20.0])
+    fake_run(tmp_path, "bc", 0, [10, 20], [5.0, 7.0])
+    (tmp_path / "iql" / "sb3tap-hopper-medium-replay-v0_seed0" / "result.json").write_text("{}")
+    assert [run.path.parent.name for run in find_runs(tmp_path)] == ["bc", "iql"]
+    assert [run.path.parent.name for run in find_runs(tmp_path, finished_only=True)] == ["iql"]
+    pytest.importorskip("matplotlib")
+    assert main(["plot", "--log-folder", str(tmp_path), "--finished-only"]) == 0
+    text = (tmp_path / "learning_curves.md").read_text()
+    assert "IQL (1 seed)" in text and "BC" not in text  # the unfinished BC run is left out
+
+
 def test_sweep_parallel_jobs(tiny_dataset_id: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     sweep_file = write_sweep(
         tmp_path / "sweep.yml",

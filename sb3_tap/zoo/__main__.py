@@ -160,13 +160,20 @@ def _add_plot(subparsers: argparse._SubParsersAction) -> None:
     source.add_argument("--log-folder", help="folder holding run directories (searched recursively)")
     source.add_argument("--sweep", help="sweep YAML file (its log_folder)")
     parser.add_argument("--output", help="folder of the PNG files (default: the log folder)")
+    parser.add_argument(
+        "--finished-only",
+        action="store_true",
+        help="learning curves of finished runs only (those with a result.json), as in the sweep's table",
+    )
     parser.set_defaults(handler=_run_plot)
 
 
 def _run_plot(args: argparse.Namespace, argv: Sequence[str]) -> int:
     from sb3_tap.zoo.plots import plot_folder
 
-    for path in plot_folder(log_folder=args.log_folder, sweep_file=args.sweep, output=args.output):
+    for path in plot_folder(
+        log_folder=args.log_folder, sweep_file=args.sweep, output=args.output, finished_only=args.finished_only
+    ):
         print(f"wrote {path}")
     return 0
 

@@ -40,12 +40,15 @@ def _pyplot() -> Any:
     return plt
 
 
-def find_runs(folder: str | Path) -> list[RunDir]:
+def find_runs(folder: str | Path, finished_only: bool = False) -> list[RunDir]:
     """Run directories (those with an ``args.yml``) under ``folder``, at any depth, sorted by path.
 
     :param folder: root to search
+    :param finished_only: keep only complete runs (with a ``result.json``), so that a figure made mid-sweep shows the
+        same runs as the sweep's table
     """
-    return [RunDir(path.parent) for path in sorted(Path(folder).rglob("args.yml")) if RunDir(path.parent).is_run()]
+    runs = [RunDir(path.parent) for path in sorted(Path(folder).rglob("args.yml"))]
+    return [run for run in runs if run.is_run() and (run.is_complete() or not finished_only)]
 
 
 Curves = dict[str, dict[str, list[tuple[np.ndarray, np.ndarray]]]]  # dataset label -> algorithm -> per-seed curves
@@ -178,12 +181,18 @@ def plot_scores(results_csv: str | Path, path: str | Path) -> Path | None:
     return Path(path)
 
 
-def plot_folder(log_folder: str | None = None, sweep_file: str | None = None, output: str | None = None) -> list[Path]:
+def plot_folder(
+    log_folder: str | None = None,
+    sweep_file: str | None = None,
+    output: str | None = None,
+    finished_only: bool = False,
+) -> list[Path]:
     """Write ``learning_curves.png`` and ``.md`` (and ``scores.png`` when there is a ``results.csv``); returns the files.
 
     :param log_folder: folder searched for run directories (and its ``results.csv``)
     :param sweep_file: a sweep file instead: its ``log_folder``
     :param output: folder of the PNG files (default: the log folder)
+    :param finished_only: learning curves of complete runs only (``results.csv`` holds only those anyway)
     :raises ZooError: when there is nothing to plot or matplotlib is missing
     """
     if sweep_file is not None:
@@ -200,7 +209,7 @@ def plot_folder(log_folder: str | None = None, sweep_file: str | None = None, ou
     destination = Path(output) if output else folder
     destination.mkdir(parents=True, exist_ok=True)
     written = []
-    curves = learning_curves(find_runs(folder))
+    curves = learning_curves(find_runs(folder, finished_only))
     figure = plot_learning_curves(curves, destination / "learning_curves.png")
     tables = curves_markdown(curves)
     if figure is not None and tables is not None:
