@@ -96,6 +96,30 @@ def test_save_load_round_trip_gives_identical_actions(tiny_dataset_id: str, tmp_
     assert resumed.num_timesteps == 45
 
 
+def test_set_planning_changes_the_search_and_is_saved(tiny_dataset_id: str, tmp_path: Path) -> None:
+    model = tiny_tap(tiny_dataset_id)
+    model.learn(40, log_interval=0)
+    observation = np.zeros(model.policy.obs_dim, dtype=np.float32)
+    model.predict(observation, deterministic=True)
+    assert model.policy.last_plan is not None and model.policy.last_plan.trajectory.shape[1] == 6
+    model.set_planning(horizon=3, beam_width=8, ood_weight=10.0, replan_every=2)
+    model.predict(observation, deterministic=True)
+    assert model.policy.last_plan.trajectory.shape[1] == 3  # the new horizon plans 3 steps
+    assert model.policy.planner_config.beam_width == 8 and model.replan_every == 2
+    model.save(tmp_path / "tap.zip")
+    loaded = TAP.load(tmp_path / "tap.zip")
+    assert loaded.policy.planner_config == model.policy.planner_config and loaded.replan_every == 2
+    # bad settings are refused as a whole: nothing changes
+    before = loaded.policy.planner_config
+    with pytest.raises(ValueError, match=r"unknown planning setting.*beam_widht.*expected some of: horizon"):
+        loaded.set_planning(beam_width=16, beam_widht=16)
+    with pytest.raises(ValueError, match="horizon must be a positive multiple of latent_step=3, got 4"):
+        loaded.set_planning(beam_width=16, horizon=4)
+    with pytest.raises(ValueError, match=r"replan_every must be in \[1, horizon=3\], got 5"):
+        loaded.set_planning(replan_every=5)
+    assert loaded.policy.planner_config == before and loaded.replan_every == 2
+
+
 def test_callbacks_and_evaluate_policy(tiny_dataset_id: str, tmp_path: Path) -> None:
     model = tiny_tap(tiny_dataset_id, tensorboard_log=str(tmp_path / "tb"))
     eval_env = model.make_eval_env()

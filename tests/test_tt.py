@@ -240,6 +240,24 @@ def test_save_load_gives_identical_actions(tiny_dataset_id: str, tmp_path: Path)
     np.testing.assert_array_equal(policy.predict(observations, deterministic=True)[0], actions)
 
 
+def test_set_planning_is_used_and_saved(tiny_dataset_id: str, tmp_path: Path) -> None:
+    model = TT("MlpPolicy", tiny_dataset_id, batch_size=16, policy_kwargs={**TINY_TRAIN, **TINY_PLAN}, seed=0)
+    model.learn(5)
+    model.set_planning(horizon=2, beam_width=3, planning_seed=7)
+    _, plan = model.policy.plan(np.zeros((1, 4), dtype=np.float32))
+    assert plan.tokens.shape[1] == 2 * model.policy.transition_dim - 4  # two transitions after the observation
+    model.save(tmp_path / "tt.zip")
+    loaded = TT.load(tmp_path / "tt.zip")
+    assert loaded.policy.planner == model.policy.planner and loaded.policy.planning_seed == 7
+    with pytest.raises(ValueError, match="discount is also the discount TT's value tokens were trained with"):
+        loaded.set_planning(discount=0.9)
+    with pytest.raises(ValueError, match=r"unknown planning setting.*n_expansion"):
+        loaded.set_planning(n_expansion=2)
+    with pytest.raises(ValueError, match="temperature must be positive, got 0"):
+        loaded.set_planning(horizon=5, temperature=0)
+    assert loaded.policy.planner.horizon == 2  # refused settings change nothing
+
+
 def test_latency_helper_runs_at_d14_with_random_weights() -> None:
     policy = random_tt_policy(9, 3, n_embd=32, n_layer=1, n_head=2, n_bins=100, beam_width=4, n_expand=2, horizon=3)
     assert policy.transition_dim == 14

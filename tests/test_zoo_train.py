@@ -97,6 +97,17 @@ def test_train_then_evaluate(tiny_dataset_id: str, tmp_path: Path, capsys: pytes
     assert report["model"].endswith("best_model.zip")
     assert report["latency_ms"]["per_env_median"] == pytest.approx(report["latency_ms"]["per_call_median"] / 2)
 
+    # planning settings changed at evaluation time: recorded in the report, written where --output says
+    capsys.readouterr()
+    argv = ["evaluate", "--path", str(run.path), "--episodes", "1", "--no-progress"]
+    assert main([*argv, "--planning", "beam_width:8", "horizon:3", "--output", str(tmp_path / "b8.json")]) == 0
+    assert f"wrote {tmp_path / 'b8.json'}" in capsys.readouterr().out
+    assert json.loads((tmp_path / "b8.json").read_text())["planning"] == {"beam_width": 8, "horizon": 3}
+    assert json.loads((run.path / "evaluation.json").read_text())["planning"] == {}  # the default report is kept
+    err = bad(capsys, [*argv, "--planning", "beam:8"])
+    assert "--planning: unknown planning setting(s) beam; expected some of: horizon" in err
+    assert "--planning item 'beam_width' is not key:value" in bad(capsys, [*argv, "--planning", "beam_width"])
+
     # rl-zoo numbering: the next run of the same algorithm and dataset gets the next index
     assert main(train_args(tiny_dataset_id, tmp_path, params=[*TINY_TAP, "n_timesteps:5", "eval_episodes:0"])) == 0
     assert RunDir(tmp_path / "tap" / f"{slug}_2").is_complete()
@@ -110,6 +121,9 @@ def test_baseline_on_combined_datasets(make_dataset: Callable[..., str], tiny_da
     run = RunDir(tmp_path / "bc" / f"{dataset_slug([tiny_dataset_id, other])}_1")
     assert run.path.name == "test-invertedpendulum-tiny-v0+tiny-b-v0_1"
     assert json.loads(run.result_file.read_text())["datasets"] == [tiny_dataset_id, other]
+    # a policy-network baseline has no planning settings to change
+    argv = ["evaluate", "--path", str(run.path), "--episodes", "1", "--no-progress", "--planning", "beam_width:8"]
+    assert main(argv) == 2
 
 
 class InterruptAt(BaseCallback):

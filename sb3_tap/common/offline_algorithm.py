@@ -324,6 +324,16 @@ class OfflineAlgorithm(BaseAlgorithm):
         self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
         self.logger.dump(step=self.num_timesteps)
 
+    def set_planning(self, **changes: Any) -> None:
+        """Change how a trained planner plans, without retraining (planning algorithms override this).
+
+        :param changes: setting name -> new value
+        :raises ValueError: always here: this algorithm acts with a policy network and has no planning settings
+        """
+        raise ValueError(
+            f"{type(self).__name__} acts with a policy network and has no planning settings (given: {', '.join(changes)})"
+        )
+
     @classmethod
     def load(  # type: ignore[override]
         cls: type[SelfOfflineAlgorithm],

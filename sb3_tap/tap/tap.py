@@ -21,6 +21,7 @@ from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from sb3_tap.common.offline_algorithm import DatasetLike, OfflineAlgorithm
 from sb3_tap.common.policies import OfflinePolicy
 from sb3_tap.common.sampling import ArraySampler
+from sb3_tap.common.settings import replace_settings
 from sb3_tap.data import EpisodeData, TrajectoryWindows, token_slices
 from sb3_tap.tap.planning import PlannerConfig
 from sb3_tap.tap.policies import TAPPolicy
@@ -271,6 +272,27 @@ class TAP(OfflineAlgorithm):
         action = np.clip(self._plan_actions[:, self._plan_step], self.action_space.low, self.action_space.high)
         self._plan_step += 1
         return (action[0] if single else action), state
+
+    def set_planning(self, **changes: Any) -> None:
+        """Change how the trained model plans, without retraining; ``save()`` keeps the new settings.
+
+        For the paper's planning ablations and for trading decision time against search: any
+        :class:`~sb3_tap.tap.planning.PlannerConfig` field (``horizon``, ``beam_width``, ``expansion``, ``discount``,
+        ``ood_weight``, ``prob_threshold``, ``planner``, ``n_samples``, ``without_replacement``, ``use_cache``) and
+        ``replan_every``, ``planning_seed``. The settings are checked together before any is applied.
+
+        :param changes: setting name -> new value, e.g. ``beam_width=128, ood_weight=100.0``
+        :raises ValueError: for an unknown name or a value the model cannot plan with (nothing is changed then)
+        """
+        config = replace_settings(self.planner_config, changes, "planning", also=("replan_every", "planning_seed"))
+        config.validate(self.latent_step, self.policy.prior.n_codes, self.sequence_length)
+        replan_every = int(changes.get("replan_every", self.replan_every))
+        if not 1 <= replan_every <= config.horizon:
+            raise ValueError(f"replan_every must be in [1, horizon={config.horizon}], got {replan_every}")
+        self.planner_config = self.policy.planner_config = config
+        self.replan_every = replan_every
+        self.planning_seed = self.policy.planning_seed = int(changes.get("planning_seed", self.planning_seed))
+        self._plan_actions = None  # a plan made under the old settings is not continued
 
     def _record_planning(self) -> None:
         """Planning latency and predicted return, averaged into the next logger dump (e.g. EvalCallback's)."""

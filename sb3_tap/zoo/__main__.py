@@ -97,10 +97,16 @@ def _add_evaluate(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--device", default="auto")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (0: torch's default)")
     parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument(
+        "--planning", nargs="+", action="extend", default=[], metavar="KEY:VALUE",
+        help="change planning settings of a TAP or TT model first, e.g. beam_width:128 ood_weight:100",
+    )  # fmt: skip
+    parser.add_argument("--output", help="report file (default: RUN_DIR/evaluation.json)")
     parser.set_defaults(handler=_run_evaluate)
 
 
 def _run_evaluate(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    from sb3_tap.zoo.config import parse_params
     from sb3_tap.zoo.evaluate import evaluate, format_report
 
     report = evaluate(
@@ -113,6 +119,8 @@ def _run_evaluate(args: argparse.Namespace, argv: Sequence[str]) -> int:
         device=args.device,
         threads=args.threads,
         progress_bar=not args.no_progress,
+        planning=parse_params(args.planning, option="--planning"),
+        output=args.output,
     )
     print(format_report(report))
     return 0

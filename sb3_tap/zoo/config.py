@@ -389,10 +389,11 @@ def parse_value(text: str) -> Any:
     return value
 
 
-def parse_params(items: Sequence[str] | None) -> dict[str, Any]:
+def parse_params(items: Sequence[str] | None, option: str = "-params") -> dict[str, Any]:
     """``-params`` items ``key:value`` as a (nested, for dotted keys) mapping.
 
     :param items: e.g. ``["batch_size:32", "policy_kwargs:dict(n_layer=1)", "policy_kwargs.n_embd:32"]``
+    :param option: the command-line option the items came from, for error messages
     :raises ZooError: for an item without ``key:`` or a value that does not parse
     """
     params: dict[str, Any] = {}
@@ -400,11 +401,11 @@ def parse_params(items: Sequence[str] | None) -> dict[str, Any]:
         key, sep, text = item.partition(":")
         key = key.strip()
         if not sep or not key or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*", key):
-            raise ZooError(f"-params item {item!r} is not key:value")
+            raise ZooError(f"{option} item {item!r} is not key:value")
         try:
             value = parse_value(text)
         except ValueError as error:
-            raise ZooError(f"-params {key}: value {text!r} does not parse ({error})") from error
+            raise ZooError(f"{option} {key}: value {text!r} does not parse ({error})") from error
         *parents, leaf = key.split(".")
         update: dict[str, Any] = {leaf: value}
         for parent in reversed(parents):

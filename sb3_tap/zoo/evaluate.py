@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -90,8 +91,10 @@ def evaluate(
     device: str = "auto",
     threads: int = 1,
     progress_bar: bool = True,
+    planning: Mapping[str, Any] | None = None,
+    output: str | None = None,
 ) -> dict[str, Any]:
-    """Evaluate the model of a run directory and write ``RUN_DIR/evaluation.json``.
+    """Evaluate the model of a run directory and write ``RUN_DIR/evaluation.json`` (or ``output``).
 
     :param path: run directory
     :param episodes: episodes (default: the run's ``eval_episodes``)
@@ -102,7 +105,10 @@ def evaluate(
     :param device: torch device
     :param threads: torch intra-op threads (0: torch's default)
     :param progress_bar: progress bar over episodes
-    :return: the report (also written to ``evaluation.json``)
+    :param planning: planning settings to change before the episodes (planners only: TAP, TT; see their
+        ``set_planning``), e.g. ``{"beam_width": 128}``; recorded in the report
+    :param output: the report's file (default: ``RUN_DIR/evaluation.json``)
+    :return: the report (also written to the file)
     """
     import torch
 
@@ -124,6 +130,11 @@ def evaluate(
     check_datasets(datasets)  # the env is recovered from the dataset's metadata
     model_file = _model_path(run, slug, which)
     model = get_algo_class(str(args["algo"])).load(model_file, device=device)
+    if planning:
+        try:
+            model.set_planning(**planning)
+        except ValueError as error:
+            raise ZooError(f"--planning: {error}") from error
     n_envs = min(n_envs, episodes)  # more envs than episodes would step envs whose episodes are never counted
     vec_env = make_eval_vec_env(datasets, n_envs, config.get("env_wrapper"), seed=seed)
     start = time.perf_counter()
@@ -140,6 +151,7 @@ def evaluate(
         "n_envs": n_envs,
         "deterministic": deterministic,
         "seed": seed,
+        "planning": dict(planning or {}),
         "returns": returns,
         "lengths": lengths,
         "return": _summary(returns),
@@ -159,7 +171,10 @@ def evaluate(
         report["normalized_score"] = _summary(scores)
     except ValueError:
         report["normalized_score"] = None  # no reference scores in the dataset: returns only
-    with open(run.path / "evaluation.json", "w") as handle:
+    report_file = Path(output) if output else run.path / "evaluation.json"
+    report_file.parent.mkdir(parents=True, exist_ok=True)
+    report["report_file"] = str(report_file)
+    with open(report_file, "w") as handle:
         json.dump(report, handle, indent=2)
     return report
 
@@ -181,5 +196,5 @@ def format_report(report: dict[str, Any]) -> str:
         f"decision latency: {latency['per_call_median']:.2f} ms per predict call (median, {report['n_envs']} envs), "
         f"{latency['per_env_median']:.2f} ms per env"
     )
-    lines.append(f"wrote {report['run_dir']}/evaluation.json")
+    lines.append(f"wrote {report['report_file']}")
     return "\n".join(lines)

@@ -31,6 +31,7 @@ from sb3_tap.baselines.tt.planning import BeamPlan, BeamSearchConfig, beam_plan
 from sb3_tap.common.offline_algorithm import DatasetLike, OfflineAlgorithm
 from sb3_tap.common.policies import OfflinePolicy
 from sb3_tap.common.sampling import ArraySampler
+from sb3_tap.common.settings import replace_settings
 from sb3_tap.common.transformer import configure_adamw
 from sb3_tap.data import EpisodeData, TrajectoryWindows, token_slices
 
@@ -302,3 +303,22 @@ class TT(OfflineAlgorithm):
         grad_norm = torch.nn.utils.clip_grad_norm_(self.policy.model.parameters(), self.max_grad_norm)
         optimizer.step()
         return {"train/loss": loss.detach(), "train/grad_norm": grad_norm.detach()}
+
+    def set_planning(self, **changes: Any) -> None:
+        """Change how the trained model plans, without retraining; ``save()`` keeps the new settings.
+
+        Any :class:`~sb3_tap.baselines.tt.planning.BeamSearchConfig` field but ``discount`` (TT's value tokens were
+        trained with it), and ``planning_seed``. The settings are checked together before any is applied.
+
+        :param changes: setting name -> new value, e.g. ``beam_width=32, n_expand=4``
+        :raises ValueError: for an unknown name or a value the model cannot plan with (nothing is changed then)
+        """
+        if "discount" in changes:
+            raise ValueError("discount is also the discount TT's value tokens were trained with; set it when training")
+        policy = self.policy
+        config = replace_settings(policy.planner, changes, "planning", also=("planning_seed",))
+        config.validate(policy.transition_dim, policy.model.block_size)
+        policy.planner = config
+        policy.planning_seed = int(changes.get("planning_seed", policy.planning_seed))
+        # TT.load rebuilds the policy from policy_kwargs: keep them in step so that a saved model plans the same way
+        self.policy_kwargs = {**self.policy_kwargs, **changes}
