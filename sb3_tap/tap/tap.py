@@ -27,6 +27,11 @@ from sb3_tap.tap.planning import PlannerConfig
 from sb3_tap.tap.policies import TAPPolicy
 
 
+def _check_replan_every(replan_every: int, horizon: int) -> None:
+    if not 1 <= replan_every <= horizon:
+        raise ValueError(f"replan_every must be in [1, horizon={horizon}], got {replan_every}")
+
+
 class TAP(OfflineAlgorithm):
     """Trajectory Autoencoding Planner.
 
@@ -120,8 +125,7 @@ class TAP(OfflineAlgorithm):
             raise ValueError(
                 f"sequence_length must be a positive multiple of latent_step={self.latent_step}, got {self.sequence_length}"
             )
-        if not 1 <= self.replan_every <= self.planner_config.horizon:
-            raise ValueError(f"replan_every must be in [1, horizon={self.planner_config.horizon}], got {self.replan_every}")
+        _check_replan_every(self.replan_every, self.planner_config.horizon)
         n_codes = self.policy_kwargs.get("n_codes", 512)
         self.planner_config.validate(self.latent_step, n_codes, self.sequence_length)
         return self.policy_class(
@@ -287,8 +291,7 @@ class TAP(OfflineAlgorithm):
         config = replace_settings(self.planner_config, changes, "planning", also=("replan_every", "planning_seed"))
         config.validate(self.latent_step, self.policy.prior.n_codes, self.sequence_length)
         replan_every = int(changes.get("replan_every", self.replan_every))
-        if not 1 <= replan_every <= config.horizon:
-            raise ValueError(f"replan_every must be in [1, horizon={config.horizon}], got {replan_every}")
+        _check_replan_every(replan_every, config.horizon)
         self.planner_config = self.policy.planner_config = config
         self.replan_every = replan_every
         self.planning_seed = self.policy.planning_seed = int(changes.get("planning_seed", self.planning_seed))
