@@ -6,52 +6,11 @@ from collections.abc import Sequence
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
-import numpy as np
 
-from sb3_tap.data.spaces import flatten_observation, flatten_observation_space
+from sb3_tap.data.scores import normalize_returns, reference_scores
+from sb3_tap.data.spaces import FlattenGoalObservation
 
-
-class FlattenGoalObservation(gym.ObservationWrapper):
-    """
-    Flatten a goal-conditioned Dict observation (``observation`` + ``desired_goal``) to a float32 vector.
-
-    It uses :func:`sb3_tap.data.spaces.flatten_observation`, the same function the dataset loader uses, so the online
-    observations have exactly the layout the agent was trained on offline.
-
-    :param env: environment with a goal Dict (or Box) observation space.
-    """
-
-    def __init__(self, env: gym.Env) -> None:
-        super().__init__(env)
-        self._original_observation_space = env.observation_space
-        self.observation_space = flatten_observation_space(env.observation_space)
-
-    def observation(self, observation: Any) -> np.ndarray:
-        """
-        Flatten one observation.
-
-        :param observation: observation of the wrapped environment.
-        :return: flat float32 observation.
-        """
-        return flatten_observation(observation, self._original_observation_space)
-
-
-def reference_scores(dataset_ids: str | Sequence[str]) -> tuple[float, float]:
-    """
-    The ``(ref_min_score, ref_max_score)`` of a dataset (the first one of a list), from its Minari metadata.
-
-    :param dataset_ids: Minari dataset id or ids.
-    :return: the reference scores.
-    :raises ValueError: when the dataset has none.
-    """
-    from sb3_tap.data import resolve_datasets
-
-    first = resolve_datasets(dataset_ids)[0]
-    metadata = first.storage.metadata
-    low, high = metadata.get("ref_min_score"), metadata.get("ref_max_score")
-    if low is None or high is None:
-        raise ValueError(f"Dataset {first.spec.dataset_id!r} has no reference scores (ref_min_score / ref_max_score)")
-    return float(low), float(high)
+__all__ = ["FlattenGoalObservation", "NormalizedScoreWrapper", "reference_scores"]
 
 
 class NormalizedScoreWrapper(gym.Wrapper):
@@ -102,7 +61,7 @@ class NormalizedScoreWrapper(gym.Wrapper):
         :param episode_return: undiscounted episode return.
         :return: ``100 * (return - ref_min) / (ref_max - ref_min)``.
         """
-        return 100.0 * (episode_return - self.ref_min_score) / (self.ref_max_score - self.ref_min_score)
+        return float(normalize_returns(episode_return, (self.ref_min_score, self.ref_max_score)))
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
         """

@@ -20,6 +20,8 @@ from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_tap.data.scores import normalize_returns, reference_scores
+
 
 def save_atomically(model: BaseAlgorithm, path: str) -> None:
     """``model.save(path)`` through a temporary file, so that an interruption never leaves a truncated zip at ``path``.
@@ -81,8 +83,6 @@ class NormalizedScoreEvalCallback(EvalCallback):
     ) -> None:
         super().__init__(eval_env, **kwargs)
         if ref_scores is None and dataset_ids is not None:
-            from sb3_tap.wrappers import reference_scores
-
             try:
                 ref_scores = reference_scores(dataset_ids)
             except ValueError:
@@ -100,8 +100,7 @@ class NormalizedScoreEvalCallback(EvalCallback):
         """
         if self.ref_scores is None:
             return None
-        low, high = self.ref_scores
-        return [100.0 * (float(r) - low) / (high - low) for r in returns]
+        return normalize_returns(returns, self.ref_scores).tolist()
 
     def _init_callback(self) -> None:
         super()._init_callback()

@@ -17,14 +17,12 @@ minibatches, and the normalisation fitted on it) and ``train_step(batch)``.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
 from contextlib import AbstractContextManager, nullcontext
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch
 from gymnasium import spaces
-from minari import MinariDataset
 from stable_baselines3.common import utils
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ProgressBarCallback
@@ -35,8 +33,8 @@ from stable_baselines3.common.vec_env import VecEnv
 from sb3_tap.common.policies import OfflinePolicy
 from sb3_tap.common.sampling import ArraySampler
 from sb3_tap.data import EpisodeData, load_episodes, recover_eval_env, resolve_datasets
+from sb3_tap.data.episodes import DatasetLike  # also imported from here by the algorithms
 
-DatasetLike = str | MinariDataset | Sequence[str | MinariDataset]
 SelfOfflineAlgorithm = TypeVar("SelfOfflineAlgorithm", bound="OfflineAlgorithm")
 
 

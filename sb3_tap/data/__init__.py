@@ -3,11 +3,11 @@
 from sb3_tap.data.episodes import (
     EpisodeData,
     load_episodes,
-    normalized_score,
     recover_eval_env,
     resolve_datasets,
 )
-from sb3_tap.data.spaces import flatten_observation, flatten_observation_space
+from sb3_tap.data.scores import normalize_returns, normalized_score, reference_scores
+from sb3_tap.data.spaces import FlattenGoalObservation, flatten_observation, flatten_observation_space
 from sb3_tap.data.transitions import Transitions
 from sb3_tap.data.windows import (
     NormalizationStats,
@@ -19,6 +19,7 @@ from sb3_tap.data.windows import (
 
 __all__ = [
     "EpisodeData",
+    "FlattenGoalObservation",
     "NormalizationStats",
     "TrajectoryWindows",
     "Transitions",
@@ -27,8 +28,10 @@ __all__ = [
     "flatten_observation",
     "flatten_observation_space",
     "load_episodes",
+    "normalize_returns",
     "normalized_score",
     "recover_eval_env",
+    "reference_scores",
     "resolve_datasets",
     "token_slices",
 ]

@@ -25,7 +25,7 @@ from gymnasium import spaces
 from minari import MinariDataset
 from minari.storage.datasets_root_dir import get_dataset_path
 
-from sb3_tap.data.spaces import flatten_observation, flatten_observation_space
+from sb3_tap.data.spaces import FlattenGoalObservation, flatten_observation, flatten_observation_space
 
 DatasetLike: TypeAlias = str | MinariDataset | Sequence[str | MinariDataset]
 
@@ -38,7 +38,8 @@ def _datasets_root() -> str:
     return os.environ.get("MINARI_DATASETS_PATH") or str(get_dataset_path())
 
 
-def _local_dataset_ids() -> list[str]:
+def local_dataset_ids() -> list[str]:
+    """Ids of the datasets under the current Minari root (empty when it cannot be listed; for hints in errors)."""
     with warnings.catch_warnings():
         # A misconfigured sibling dataset must not add noise to an error message about another one.
         warnings.simplefilter("ignore")
@@ -49,7 +50,7 @@ def _local_dataset_ids() -> list[str]:
 
 
 def _unknown_dataset_error(dataset_id: str, reason: str) -> ValueError:
-    local = _local_dataset_ids()
+    local = local_dataset_ids()
     shown = ", ".join(local[:30]) + (f", ... ({len(local)} in all)" if len(local) > 30 else "")
     return ValueError(
         f"Minari dataset {dataset_id!r} could not be loaded ({reason}). "
@@ -423,12 +424,9 @@ def recover_eval_env(dataset: DatasetLike, *, eval_env: bool = True, **make_kwar
     :param eval_env: use the dataset's evaluation environment when it declares one (Minari's ``eval_env=True``), else
         the data-collection environment.
     :param make_kwargs: passed to ``gymnasium.make`` (e.g. ``render_mode``).
-    :return: the environment, wrapped in :class:`sb3_tap.wrappers.FlattenGoalObservation` when its observations are a
-        goal Dict.
+    :return: the environment, wrapped in :class:`~sb3_tap.data.spaces.FlattenGoalObservation` when its observations
+        are a goal Dict.
     """
-    # Imported here because sb3_tap.wrappers imports sb3_tap.data (a module-level import would be circular).
-    from sb3_tap.wrappers import FlattenGoalObservation
-
     if isinstance(dataset, EpisodeData):
         dataset = list(dataset.dataset_ids)
     first = resolve_datasets(dataset)[0]
@@ -436,25 +434,3 @@ def recover_eval_env(dataset: DatasetLike, *, eval_env: bool = True, **make_kwar
     if isinstance(env.observation_space, spaces.Dict):
         env = FlattenGoalObservation(env)
     return env
-
-
-def normalized_score(dataset: DatasetLike | EpisodeData, returns: Any) -> np.ndarray:
-    """
-    D4RL-convention normalised score: ``100 * (return - ref_min) / (ref_max - ref_min)``.
-
-    :param dataset: dataset id(s) / ``MinariDataset``(s) or an :class:`EpisodeData`; the first dataset's reference
-        scores are used (combined datasets of one environment share them).
-    :param returns: undiscounted episode return(s).
-    :return: normalised score(s), float64, same shape as ``returns``.
-    :raises ValueError: when the dataset has no ``ref_min_score`` / ``ref_max_score``.
-    """
-    if isinstance(dataset, EpisodeData):
-        dataset = list(dataset.dataset_ids)
-    first = resolve_datasets(dataset)[0]
-    metadata = first.storage.metadata
-    if metadata.get("ref_min_score") is None or metadata.get("ref_max_score") is None:
-        raise ValueError(
-            f"Dataset {first.spec.dataset_id!r} has no reference scores (ref_min_score / ref_max_score in its metadata), "
-            "so a normalised score cannot be computed; report raw returns instead"
-        )
-    return 100.0 * np.asarray(minari.get_normalized_score(first, np.asarray(returns, dtype=np.float64)), dtype=np.float64)

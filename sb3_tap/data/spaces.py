@@ -8,7 +8,7 @@ Two kinds of observation space are supported:
   ``concat(observation, desired_goal)``.
 
 :func:`flatten_observation` is the single place where observations are flattened: the dataset loader and the evaluation
-wrapper both call it, so that a policy sees exactly the same layout offline and online.
+wrapper (:class:`FlattenGoalObservation`) both call it, so that a policy sees exactly the same layout offline and online.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
@@ -113,3 +114,28 @@ def flatten_observation(obs: Any, space: spaces.Space) -> np.ndarray:
     # Delegate the error message to the space flattener so both functions reject the same spaces identically.
     flatten_observation_space(space)
     raise AssertionError("unreachable")
+
+
+class FlattenGoalObservation(gym.ObservationWrapper):
+    """
+    Flatten a goal-conditioned Dict observation (``observation`` + ``desired_goal``) to a float32 vector.
+
+    It uses :func:`flatten_observation`, the same function the dataset loader uses, so the online observations have
+    exactly the layout the agent was trained on offline (also importable as ``sb3_tap.wrappers.FlattenGoalObservation``).
+
+    :param env: environment with a goal Dict (or Box) observation space.
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self._original_observation_space = env.observation_space
+        self.observation_space = flatten_observation_space(env.observation_space)
+
+    def observation(self, observation: Any) -> np.ndarray:
+        """
+        Flatten one observation.
+
+        :param observation: observation of the wrapped environment.
+        :return: flat float32 observation.
+        """
+        return flatten_observation(observation, self._original_observation_space)

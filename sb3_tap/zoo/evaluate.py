@@ -112,7 +112,7 @@ def evaluate(
     """
     import torch
 
-    from sb3_tap.wrappers import reference_scores
+    from sb3_tap.data.scores import normalize_returns, reference_scores
     from sb3_tap.zoo.envs import make_eval_vec_env
     from sb3_tap.zoo.train import check_datasets
 
@@ -165,8 +165,7 @@ def evaluate(
         "wall_s": round(wall, 3),
     }
     try:
-        low, high = reference_scores(datasets)
-        scores = [100.0 * (r - low) / (high - low) for r in returns]
+        scores = normalize_returns(returns, reference_scores(datasets)).tolist()
         report["normalized_scores"] = scores
         report["normalized_score"] = _summary(scores)
     except ValueError:

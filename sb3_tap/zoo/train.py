@@ -19,7 +19,6 @@ import secrets
 import shlex
 import sys
 import time
-import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -80,18 +79,6 @@ class TrainOptions:
     command: str | None = None
 
 
-def local_dataset_ids() -> list[str]:
-    """Ids of the datasets under the current ``MINARI_DATASETS_PATH`` (empty when it cannot be listed)."""
-    import minari
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        try:
-            return sorted(minari.list_local_datasets())
-        except Exception:  # only used for hints: an unreadable root must not hide the real error
-            return []
-
-
 def check_datasets(dataset_ids: list[str]) -> None:
     """Fail with one line, and the closest local id, when a dataset is not available locally.
 
@@ -99,6 +86,8 @@ def check_datasets(dataset_ids: list[str]) -> None:
     :raises ZooError: for the first missing one
     """
     from minari.storage.datasets_root_dir import get_dataset_path
+
+    from sb3_tap.data.episodes import local_dataset_ids
 
     if not dataset_ids:
         raise ZooError("no dataset given (--dataset ID)")
