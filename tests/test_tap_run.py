@@ -115,9 +115,48 @@ def test_set_planning_changes_the_search_and_is_saved(tiny_dataset_id: str, tmp_
         loaded.set_planning(beam_width=16, beam_widht=16)
     with pytest.raises(ValueError, match="horizon must be a positive multiple of latent_step=3, got 4"):
         loaded.set_planning(beam_width=16, horizon=4)
-    with pytest.raises(ValueError, match=r"replan_every must be in \[1, horizon=3\], got 5"):
+    with pytest.raises(ValueError, match=r"replan_every must be an integer in \[1, horizon=3\], got 5"):
         loaded.set_planning(replan_every=5)
+    with pytest.raises(ValueError, match=r"beam_width must be an integer, got 8\.0"):
+        loaded.set_planning(beam_width=8.0)
+    # V was trained with TAP's discount: the planner may not use another one
+    with pytest.raises(ValueError, match="discount cannot be changed after training"):
+        loaded.set_planning(discount=0.9)
     assert loaded.policy.planner_config == before and loaded.replan_every == 2
+
+
+def test_planning_settings_given_to_load_are_applied(tiny_dataset_id: str, tmp_path: Path) -> None:
+    model = tiny_tap(tiny_dataset_id)
+    model.save(tmp_path / "tap.zip")
+    loaded = TAP.load(tmp_path / "tap.zip", beam_width=3, ood_weight=1.0, replan_every=2)
+    assert (loaded.planner_config.beam_width, loaded.policy.planner_config.ood_weight) == (3, 1.0)
+    assert loaded.replan_every == 2 and "beam_width" not in vars(loaded)
+    loaded.predict(np.zeros(loaded.policy.obs_dim, np.float32), deterministic=True)
+    assert loaded.policy.last_plan.codes.shape == (1, 2)
+    with pytest.raises(ValueError, match="horizon must be a positive multiple of latent_step=3, got 4"):
+        TAP.load(tmp_path / "tap.zip", horizon=4)
+
+
+def test_a_new_encoder_or_dataset_gets_new_prior_codes(tiny_dataset_id: str) -> None:
+    model = tiny_tap(tiny_dataset_id, prior_start=20, learning_rate=1e-3)
+    model.learn(30, log_interval=0)
+    first_codes = model._code_sampler.arrays["codes"].clone()
+    # a second learn() from scratch retrains the VQ-VAE: the prior must learn the new encoder's codes
+    model.learn(30, log_interval=0)
+    now = model._code_sampler.arrays["codes"]
+    torch.testing.assert_close(now, model._encode_dataset().arrays["codes"])
+    assert not torch.equal(now, first_codes)
+    model.set_dataset(tiny_dataset_id)
+    assert model._code_sampler is None
+
+
+def test_stochastic_planning_follows_the_seed(tiny_dataset_id: str) -> None:
+    def generator_seeds(seed: int) -> list[int]:
+        model = tiny_tap(tiny_dataset_id, seed=seed)
+        return [generator.initial_seed() for generator in model.policy._generators(3, deterministic=False)]
+
+    assert generator_seeds(4) == generator_seeds(4)
+    assert generator_seeds(4) != generator_seeds(5)
 
 
 def test_callbacks_and_evaluate_policy(tiny_dataset_id: str, tmp_path: Path) -> None:
@@ -159,6 +198,22 @@ def test_replan_every_executes_the_plan(tiny_dataset_id: str) -> None:
         tiny_tap(tiny_dataset_id, replan_every=7)
 
 
+def test_replan_every_replans_only_the_envs_that_restart(tiny_dataset_id: str) -> None:
+    model = tiny_tap(tiny_dataset_id, replan_every=3)
+    model.learn(20, log_interval=0)
+    observations = np.random.default_rng(1).normal(size=(2, model.policy.obs_dim)).astype(np.float32)
+    first, _ = model.predict(observations, episode_start=np.array([True, True]), deterministic=True)
+    plans = model._plan_actions.copy()
+    # env 1's episode restarts: only env 1 plans again, env 0 goes on with the second action of its plan
+    second, _ = model.predict(observations[::-1].copy(), episode_start=np.array([False, True]), deterministic=True)
+    assert model.policy.last_plan.codes.shape[0] == 1
+    np.testing.assert_allclose(first, np.clip(plans[:, 0], -3, 3), atol=1e-6)
+    np.testing.assert_allclose(second[0], np.clip(plans[0, 1], -3, 3), atol=1e-6)
+    np.testing.assert_allclose(second[1], first[0], atol=1e-6)  # env 1 now sees env 0's first observation
+    with pytest.raises(ValueError, match="one episode_start flag per observation"):
+        model.predict(observations, episode_start=np.array([True, False, True]))
+
+
 def test_mixed_precision_trains_and_plans(tiny_dataset_id: str) -> None:
     model = tiny_tap(tiny_dataset_id, mixed_precision=True)
     model.learn(20, log_interval=0)
@@ -184,11 +239,24 @@ def test_loaded_model_rejects_env_with_other_spaces(tiny_dataset_id: str, tmp_pa
         (dict(sequence_length=13), "multiple of latent_step"),
         (dict(horizon=7), "multiple of latent_step"),
         (dict(beam_width=8, expansion=4, without_replacement=True), "n_codes=16"),
+        (dict(horizon=6.0), r"horizon must be an integer, got 6.0 \(float\)"),
+        (dict(ood_weight=-1.0), "ood_weight .* must be >= 0"),
+        (dict(discount=1.5), r"discount must be in \(0, 1\], got 1.5"),
+        (dict(prior_start=1.0), r"fraction of the first learn must be in \(0, 1\), got 1.0"),
+        (dict(prior_start=0), "update number must be >= 1"),
+        (dict(prior_start="0.5"), "prior_start must be a fraction"),
+        (dict(policy_kwargs={**TINY, "latent_step": 4}), r"policy_kwargs may not set latent_step: .*TAP\(latent_step=...\)"),
     ],
 )
 def test_bad_settings_are_rejected(tiny_dataset_id: str, kwargs: dict, message: str) -> None:
     with pytest.raises(ValueError, match=message):
         tiny_tap(tiny_dataset_id, **kwargs)
+
+
+def test_a_learn_that_never_reaches_the_prior_stage_warns(tiny_dataset_id: str) -> None:
+    model = tiny_tap(tiny_dataset_id, prior_start=50)
+    with pytest.warns(UserWarning, match="the prior stage starts at update 50 but this learn"):
+        model.learn(10, log_interval=0)
 
 
 def test_no_dataset_is_a_clear_error() -> None:

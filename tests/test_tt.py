@@ -249,13 +249,18 @@ def test_set_planning_is_used_and_saved(tiny_dataset_id: str, tmp_path: Path) ->
     model.save(tmp_path / "tt.zip")
     loaded = TT.load(tmp_path / "tt.zip")
     assert loaded.policy.planner == model.policy.planner and loaded.policy.planning_seed == 7
-    with pytest.raises(ValueError, match="discount is also the discount TT's value tokens were trained with"):
+    with pytest.raises(ValueError, match="discount cannot be changed after training: TT's value tokens"):
         loaded.set_planning(discount=0.9)
+    with pytest.raises(ValueError, match=r"beam_width must be an integer, got 3\.0"):
+        loaded.set_planning(beam_width=3.0)
     with pytest.raises(ValueError, match=r"unknown planning setting.*n_expansion"):
         loaded.set_planning(n_expansion=2)
     with pytest.raises(ValueError, match="temperature must be positive, got 0"):
         loaded.set_planning(horizon=5, temperature=0)
     assert loaded.policy.planner.horizon == 2  # refused settings change nothing
+    # planning settings given to load go through set_planning
+    reloaded = TT.load(tmp_path / "tt.zip", beam_width=2)
+    assert reloaded.policy.planner.beam_width == 2 and reloaded.policy.planner.horizon == 2
 
 
 def test_latency_helper_runs_at_d14_with_random_weights() -> None:

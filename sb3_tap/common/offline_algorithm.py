@@ -85,6 +85,8 @@ class OfflineAlgorithm(BaseAlgorithm):
     """
 
     policy_aliases: ClassVar[dict[str, type[OfflinePolicy]]] = {}
+    #: names :meth:`set_planning` (and :meth:`load`) accept; empty for algorithms that act with a policy network
+    planning_settings: ClassVar[tuple[str, ...]] = ()
     policy: OfflinePolicy
 
     def __init__(
@@ -344,8 +346,16 @@ class OfflineAlgorithm(BaseAlgorithm):
         dataset: DatasetLike | None = None,
         **kwargs: Any,
     ) -> SelfOfflineAlgorithm:
-        """Load a saved model; no dataset is needed to predict. Pass ``dataset=`` to continue training."""
+        """Load a saved model; no dataset is needed to predict. Pass ``dataset=`` to continue training.
+
+        Planning settings among ``kwargs`` (the names in ``planning_settings``, e.g. ``TAP.load(path, beam_width=128)``)
+        go through :meth:`set_planning`, checked like it checks them; the other ``kwargs`` overwrite saved attributes
+        as in SB3.
+        """
+        planning = {name: kwargs.pop(name) for name in list(kwargs) if name in cls.planning_settings}
         model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
+        if planning:
+            model.set_planning(**planning)
         if dataset is not None:
             model.set_dataset(dataset)
         return model

@@ -6,22 +6,69 @@ from collections.abc import Mapping, Sequence
 from dataclasses import fields, is_dataclass, replace
 from typing import Any, TypeVar
 
+import numpy as np
+
 SettingsT = TypeVar("SettingsT")
 
 
-def replace_settings(settings: SettingsT, changes: Mapping[str, Any], what: str, also: Sequence[str] = ()) -> SettingsT:
+def replace_settings(
+    settings: SettingsT,
+    changes: Mapping[str, Any],
+    what: str,
+    also: Sequence[str] = (),
+    refused: Mapping[str, str] | None = None,
+) -> SettingsT:
     """A copy of the dataclass ``settings`` with ``changes`` applied (the original is left as it was).
 
     :param settings: a dataclass instance
     :param changes: field name -> new value
     :param what: what the settings are, for the error message (e.g. "planning")
     :param also: further names the caller handles itself (listed as valid in the error message, not applied here)
-    :raises ValueError: for a name that is neither a field nor in ``also``
+    :param refused: fields that may not change here -> why (e.g. a discount a value head was trained with)
+    :raises ValueError: for a refused name, or one that is neither a field nor in ``also``
     """
     if not is_dataclass(settings) or isinstance(settings, type):
         raise TypeError(f"expected a dataclass instance, got {type(settings).__name__}")
-    known = [field.name for field in fields(settings)]
+    refused = refused or {}
+    for name in changes:
+        if name in refused:
+            raise ValueError(f"{name} cannot be changed after training: {refused[name]}")
+    known = [field.name for field in fields(settings) if field.name not in refused]
     unknown = sorted(set(changes) - set(known) - set(also))
     if unknown:
         raise ValueError(f"unknown {what} setting(s) {', '.join(unknown)}; expected some of: {', '.join([*known, *also])}")
     return replace(settings, **{name: value for name, value in changes.items() if name in known})
+
+
+def check_setting_types(
+    settings: Any,
+    integers: Sequence[str] = (),
+    numbers: Sequence[str] = (),
+    flags: Sequence[str] = (),
+    optional: Sequence[str] = (),
+) -> None:
+    """Raise a ValueError naming the field, the expected type and the value given, for a field of the wrong type.
+
+    Settings often arrive from YAML files or ``KEY:VALUE`` command lines, where ``64.0`` or ``"0.9"`` would otherwise
+    fail deep inside a search (``range(5.0)``) or compare as the wrong type.
+
+    :param settings: an object with the named attributes (a settings dataclass)
+    :param integers: fields that must be integers (not bools)
+    :param numbers: fields that must be real numbers (not bools)
+    :param flags: fields that must be True or False
+    :param optional: fields among the above that may also be None
+    """
+    kinds = (
+        (integers, (int, np.integer), "an integer"),
+        (numbers, (int, float, np.integer, np.floating), "a number"),
+        (flags, (bool, np.bool_), "True or False"),
+    )
+    for names, types, expected in kinds:
+        for name in names:
+            value = getattr(settings, name)
+            if value is None and name in optional:
+                continue
+            wrong_bool = isinstance(value, bool | np.bool_) and bool not in types
+            if wrong_bool or not isinstance(value, types):
+                allowed = f"{expected} or None" if name in optional else expected
+                raise ValueError(f"{name} must be {allowed}, got {value!r} ({type(value).__name__})")

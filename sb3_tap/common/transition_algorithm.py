@@ -8,6 +8,10 @@ from sb3_tap.common.offline_algorithm import OfflineAlgorithm
 from sb3_tap.common.sampling import ArraySampler
 from sb3_tap.data import EpisodeData, Transitions
 
+# The model-free baselines' observation normalisation, (obs - mean) / (std + 1e-3), is TD3+BC's (Fujimoto & Gu 2021),
+# kept for comparability with its published numbers; TAP's windows floor the std instead (data.windows.STD_FLOOR).
+STD_OFFSET = 1e-3
+
 
 class TransitionOfflineAlgorithm(OfflineAlgorithm):
     """An :class:`OfflineAlgorithm` trained on single transitions.
@@ -29,7 +33,7 @@ class TransitionOfflineAlgorithm(OfflineAlgorithm):
         if not self._normalization_fitted:
             if self.normalize_observations:
                 mean = transitions.observations.mean(axis=0)
-                std = transitions.observations.std(axis=0) + 1e-3
+                std = transitions.observations.std(axis=0) + STD_OFFSET
             else:
                 mean, std = np.zeros(self.policy.obs_dim), np.ones(self.policy.obs_dim)
             self.policy.set_observation_normalization(mean, std)

@@ -13,8 +13,8 @@ The prior and the decoder are causal, so extending a candidate never changes wha
 ``use_cache`` both keep key/value caches across beam steps (reordered when beams are re-selected) and only the new code
 is fed; the uncached path re-runs the full prefix and gives the same plans.
 
-Sampling is Gumbel-max with one torch generator per planned observation, so planning a batch of observations draws
-exactly what planning each of them alone would.
+Codes are drawn by inverting the prior's CDF (Gumbel top-k when sampling without replacement), with one torch generator
+per planned observation, so planning a batch of observations draws exactly what planning each of them alone would.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
+from sb3_tap.common.settings import check_setting_types
 from sb3_tap.common.transformer import KVCache
 from sb3_tap.tap.prior import LatentPrior
 from sb3_tap.tap.vqvae import TrajectoryVQVAE
@@ -62,6 +63,16 @@ class PlannerConfig:
 
     def validate(self, latent_step: int, n_codes: int, sequence_length: int) -> None:
         """Raise a ValueError naming expected and given for settings the model cannot plan with."""
+        check_setting_types(
+            self,
+            integers=("horizon", "beam_width", "expansion", "n_samples"),
+            numbers=("discount", "ood_weight", "prob_threshold"),
+            flags=("without_replacement", "use_cache"),
+        )
+        if not 0.0 < self.discount <= 1.0:
+            raise ValueError(f"discount must be in (0, 1], got {self.discount}")
+        if not self.ood_weight >= 0.0:
+            raise ValueError(f"ood_weight (alpha) must be >= 0 (it weighs a penalty), got {self.ood_weight}")
         if self.planner not in PLANNERS:
             raise ValueError(f"planner must be one of {PLANNERS}, got {self.planner!r}")
         if self.horizon < latent_step or self.horizon % latent_step != 0:

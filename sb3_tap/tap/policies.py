@@ -177,8 +177,8 @@ class TAPPolicy(OfflinePolicy):
             seeds = [self.planning_seed] * n
         else:
             if self._random_generators is None:
-                self._random_generators = torch.Generator()
-                self._random_generators.seed()
+                # seeded from torch's global generator, which the algorithm's ``seed`` sets (SB3's set_random_seed)
+                self._random_generators = torch.Generator().manual_seed(int(torch.randint(2**62, (1,))))
             seeds = torch.randint(2**62, (n,), generator=self._random_generators).tolist()
         return [torch.Generator(device=self.device).manual_seed(int(seed)) for seed in seeds]
 

@@ -11,6 +11,8 @@ Training has the paper's two stages, counted in gradient updates by ``learn``:
 
 from __future__ import annotations
 
+import warnings
+from dataclasses import fields
 from typing import Any, ClassVar
 
 import numpy as np
@@ -28,8 +30,24 @@ from sb3_tap.tap.policies import TAPPolicy
 
 
 def _check_replan_every(replan_every: int, horizon: int) -> None:
-    if not 1 <= replan_every <= horizon:
-        raise ValueError(f"replan_every must be in [1, horizon={horizon}], got {replan_every}")
+    if isinstance(replan_every, bool) or not isinstance(replan_every, int | np.integer) or not 1 <= replan_every <= horizon:
+        raise ValueError(f"replan_every must be an integer in [1, horizon={horizon}], got {replan_every!r}")
+
+
+def _check_prior_start(prior_start: float | int) -> None:
+    """A fraction in (0, 1) of the first ``learn``, or an update number >= 1 (an int: 1 and 1.0 differ)."""
+    if isinstance(prior_start, bool) or not isinstance(prior_start, int | float | np.integer | np.floating):
+        raise ValueError(f"prior_start must be a fraction in (0, 1) or an update number >= 1, got {prior_start!r}")
+    if isinstance(prior_start, float | np.floating) and not 0.0 < prior_start < 1.0:
+        raise ValueError(f"prior_start as a fraction of the first learn must be in (0, 1), got {prior_start}")
+    if isinstance(prior_start, int | np.integer) and prior_start < 1:
+        raise ValueError(f"prior_start as an update number must be >= 1 (the VQ-VAE trains first), got {prior_start}")
+
+
+# Planning settings a trained model may not change: TAP's value targets (and so V in the objective) used this discount.
+_FIXED_AFTER_TRAINING = {"discount": "TAP's value targets were computed with it; set it when training"}
+# Arguments TAP hands its policy itself: in policy_kwargs they would clash.
+_POLICY_ARGUMENTS = ("latent_step", "sequence_length", "planner", "planning_seed", "mixed_precision")
 
 
 class TAP(OfflineAlgorithm):
@@ -65,6 +83,11 @@ class TAP(OfflineAlgorithm):
     """
 
     policy_aliases: ClassVar[dict[str, type[OfflinePolicy]]] = {"MlpPolicy": TAPPolicy}
+    planning_settings: ClassVar[tuple[str, ...]] = (
+        *(field.name for field in fields(PlannerConfig) if field.name not in _FIXED_AFTER_TRAINING),
+        "replan_every",
+        "planning_seed",
+    )
     policy: TAPPolicy
 
     def __init__(
@@ -97,6 +120,7 @@ class TAP(OfflineAlgorithm):
     ) -> None:
         self.sequence_length, self.latent_step = sequence_length, latent_step
         self.discount, self.termination_penalty = discount, termination_penalty
+        _check_prior_start(prior_start)
         self.prior_start = prior_start
         self.action_weight, self.commitment_weight, self.max_grad_norm = action_weight, commitment_weight, max_grad_norm
         self.planner_config = PlannerConfig(
@@ -114,8 +138,8 @@ class TAP(OfflineAlgorithm):
         self.replan_every, self.planning_seed = replan_every, planning_seed
         self.prior_start_update: int | None = None
         self._code_sampler: ArraySampler | None = None
-        self._plan_actions: np.ndarray | None = None
-        self._plan_step = 0
+        self._plan_actions: np.ndarray | None = None  # (n_envs, horizon, action_dim) of the plans being executed
+        self._plan_steps: np.ndarray | None = None  # (n_envs,) actions of its plan each env has executed
         super().__init__(policy, dataset, env, learning_rate=learning_rate, batch_size=batch_size, **kwargs)
 
     # -- model and data -----------------------------------------------------------------------------------------------
@@ -126,6 +150,11 @@ class TAP(OfflineAlgorithm):
                 f"sequence_length must be a positive multiple of latent_step={self.latent_step}, got {self.sequence_length}"
             )
         _check_replan_every(self.replan_every, self.planner_config.horizon)
+        clashes = sorted(set(_POLICY_ARGUMENTS) & set(self.policy_kwargs))
+        if clashes:
+            raise ValueError(
+                f"policy_kwargs may not set {', '.join(clashes)}: pass them to TAP itself (TAP({clashes[0]}=...))"
+            )
         n_codes = self.policy_kwargs.get("n_codes", 512)
         self.planner_config.validate(self.latent_step, n_codes, self.sequence_length)
         return self.policy_class(
@@ -151,8 +180,12 @@ class TAP(OfflineAlgorithm):
             {"tokens": windows.tokens, "mask": windows.mask}, self.device, windows.starts, self.sequence_length
         )
 
+    def set_dataset(self, dataset: DatasetLike) -> None:
+        super().set_dataset(dataset)
+        self._code_sampler = None  # the prior's codes were those of the old dataset's windows
+
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_code_sampler", "_plan_actions", "_plan_step"]
+        return [*super()._excluded_save_params(), "_code_sampler", "_plan_actions", "_plan_steps"]
 
     # -- training -----------------------------------------------------------------------------------------------------
 
@@ -161,6 +194,12 @@ class TAP(OfflineAlgorithm):
         if self.prior_start_update is None or self.num_timesteps == 0:
             start = self.prior_start
             self.prior_start_update = round(start * total) if isinstance(start, float) else int(start)
+        if self.prior_start_update >= total:
+            warnings.warn(
+                f"the prior stage starts at update {self.prior_start_update} but this learn() ends at update {total}: "
+                "the prior is not trained, and planning samples from an untrained prior until a later learn() trains it",
+                stacklevel=3,
+            )
         return total, callback
 
     @property
@@ -169,6 +208,7 @@ class TAP(OfflineAlgorithm):
 
     def _next_batch(self) -> dict[str, torch.Tensor]:
         if not self.in_prior_stage:
+            self._code_sampler = None  # the encoder is training: codes taken before this update are stale
             return super()._next_batch()
         if self._code_sampler is None:
             self._code_sampler = self._encode_dataset()
@@ -251,8 +291,9 @@ class TAP(OfflineAlgorithm):
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
         """Plan for one observation or a batch (one per env) and return the action(s) to execute.
 
-        With ``replan_every = k > 1`` the next action of the last plan is returned for k - 1 calls (a new plan is made
-        earlier when an episode starts or the number of envs changes).
+        With ``replan_every = k > 1`` each env executes k actions of its plan before it plans again; an env whose episode
+        starts (``episode_start``) plans at once, the others go on with their plans (so a VecEnv's envs act as each
+        would alone). A change in the number of envs starts every env afresh.
         """
         if self.replan_every == 1:
             actions, state = self.policy.predict(observation, state, episode_start, deterministic)
@@ -262,40 +303,51 @@ class TAP(OfflineAlgorithm):
         obs = np.asarray(observation, dtype=np.float32)
         single = obs.ndim == 1
         batch = obs[None] if single else obs
-        restart = episode_start is not None and bool(np.any(episode_start))
-        if (
-            self._plan_actions is None
-            or len(self._plan_actions) != len(batch)
-            or self._plan_step >= self.replan_every
-            or restart
-        ):
-            plan = self.policy.plan(torch.as_tensor(batch, device=self.device), deterministic)
+        n_envs = len(batch)
+        if self._plan_actions is None or self._plan_steps is None or len(self._plan_actions) != n_envs:
+            action_dim = self.policy.action_dim
+            self._plan_actions = np.zeros((n_envs, self.planner_config.horizon, action_dim), dtype=np.float32)
+            self._plan_steps = np.full(n_envs, self.replan_every)
+        due = self._plan_steps >= self.replan_every
+        if episode_start is not None:
+            starts = np.asarray(episode_start, dtype=bool).reshape(-1)
+            if len(starts) != n_envs:
+                raise ValueError(f"expected one episode_start flag per observation ({n_envs}), got {len(starts)}")
+            due |= starts
+        rows = np.flatnonzero(due)
+        if len(rows):
+            plan = self.policy.plan(torch.as_tensor(batch[rows], device=self.device), deterministic)
             actions = plan.trajectory[:, :, self.policy.obs_dim : self.policy.obs_dim + self.policy.action_dim]
-            self._plan_actions, self._plan_step = actions.cpu().numpy(), 0
+            self._plan_actions[rows] = actions.float().cpu().numpy()
+            self._plan_steps[rows] = 0
             self._record_planning()
-        action = np.clip(self._plan_actions[:, self._plan_step], self.action_space.low, self.action_space.high)
-        self._plan_step += 1
+        action = self._plan_actions[np.arange(n_envs), self._plan_steps]
+        action = np.clip(action, self.action_space.low, self.action_space.high)
+        self._plan_steps += 1
         return (action[0] if single else action), state
 
     def set_planning(self, **changes: Any) -> None:
         """Change how the trained model plans, without retraining; ``save()`` keeps the new settings.
 
         For the paper's planning ablations and for trading decision time against search: any
-        :class:`~sb3_tap.tap.planning.PlannerConfig` field (``horizon``, ``beam_width``, ``expansion``, ``discount``,
-        ``ood_weight``, ``prob_threshold``, ``planner``, ``n_samples``, ``without_replacement``, ``use_cache``) and
-        ``replan_every``, ``planning_seed``. The settings are checked together before any is applied.
+        :class:`~sb3_tap.tap.planning.PlannerConfig` field but ``discount`` (``horizon``, ``beam_width``, ``expansion``,
+        ``ood_weight``, ``prob_threshold``, ``planner``, ``n_samples``, ``without_replacement``, ``use_cache``: the
+        discount is the one TAP's value targets were computed with) and ``replan_every``, ``planning_seed``; the same
+        names can be given to ``TAP.load``. The settings are checked together before any is applied.
 
         :param changes: setting name -> new value, e.g. ``beam_width=128, ood_weight=100.0``
         :raises ValueError: for an unknown name or a value the model cannot plan with (nothing is changed then)
         """
-        config = replace_settings(self.planner_config, changes, "planning", also=("replan_every", "planning_seed"))
+        config = replace_settings(
+            self.planner_config, changes, "planning", ("replan_every", "planning_seed"), _FIXED_AFTER_TRAINING
+        )
         config.validate(self.latent_step, self.policy.prior.n_codes, self.sequence_length)
-        replan_every = int(changes.get("replan_every", self.replan_every))
+        replan_every = changes.get("replan_every", self.replan_every)
         _check_replan_every(replan_every, config.horizon)
         self.planner_config = self.policy.planner_config = config
         self.replan_every = replan_every
         self.planning_seed = self.policy.planning_seed = int(changes.get("planning_seed", self.planning_seed))
-        self._plan_actions = None  # a plan made under the old settings is not continued
+        self._plan_actions = self._plan_steps = None  # plans made under the old settings are not continued
 
     def _record_planning(self) -> None:
         """Planning latency and predicted return, averaged into the next logger dump (e.g. EvalCallback's)."""

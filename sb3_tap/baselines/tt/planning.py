@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import torch
 
 from sb3_tap.baselines.tt.model import Discretizer, TrajectoryGPT
+from sb3_tap.common.settings import check_setting_types
 from sb3_tap.common.transformer import KVCache
 
 
@@ -65,6 +66,15 @@ class BeamSearchConfig:
 
     def validate(self, transition_dim: int, block_size: int) -> None:
         """Raise a ValueError naming expected and given for settings the model cannot plan with."""
+        check_setting_types(
+            self,
+            integers=("horizon", "beam_width", "n_expand", "max_context_transitions", "k_obs", "k_act", "k_reward"),
+            numbers=("discount", "temperature", "cdf_obs", "cdf_act", "cdf_reward"),
+            flags=("use_cache",),
+            optional=("k_obs", "k_act", "k_reward", "cdf_obs", "cdf_act", "cdf_reward"),
+        )
+        if not 0.0 < self.discount <= 1.0:
+            raise ValueError(f"discount must be in (0, 1], got {self.discount}")
         if min(self.horizon, self.beam_width, self.n_expand, self.max_context_transitions) < 1:
             raise ValueError(
                 "horizon, beam_width, n_expand and max_context_transitions must be positive, got "

@@ -18,7 +18,7 @@ Limitation: TT conditions its plans on up to 4 past transitions with their real 
 
 from __future__ import annotations
 
-from dataclasses import asdict
+from dataclasses import asdict, fields
 from typing import Any, ClassVar
 
 import numpy as np
@@ -34,6 +34,9 @@ from sb3_tap.common.sampling import ArraySampler
 from sb3_tap.common.settings import replace_settings
 from sb3_tap.common.transformer import configure_adamw
 from sb3_tap.data import EpisodeData, TrajectoryWindows, token_slices
+
+# Planning settings a trained model may not change: TT's value tokens were discretised returns under this discount.
+_FIXED_AFTER_TRAINING = {"discount": "TT's value tokens were computed with it; set it when training"}
 
 
 class TTPolicy(OfflinePolicy):
@@ -241,6 +244,10 @@ class TT(OfflineAlgorithm):
     """
 
     policy_aliases: ClassVar[dict[str, type[OfflinePolicy]]] = {"MlpPolicy": TTPolicy}
+    planning_settings: ClassVar[tuple[str, ...]] = (
+        *(field.name for field in fields(BeamSearchConfig) if field.name not in _FIXED_AFTER_TRAINING),
+        "planning_seed",
+    )
     policy: TTPolicy
 
     def __init__(
@@ -308,15 +315,14 @@ class TT(OfflineAlgorithm):
         """Change how the trained model plans, without retraining; ``save()`` keeps the new settings.
 
         Any :class:`~sb3_tap.baselines.tt.planning.BeamSearchConfig` field but ``discount`` (TT's value tokens were
-        trained with it), and ``planning_seed``. The settings are checked together before any is applied.
+        trained with it), and ``planning_seed``; the same names can be given to ``TT.load``. The settings are checked
+        together before any is applied.
 
         :param changes: setting name -> new value, e.g. ``beam_width=32, n_expand=4``
         :raises ValueError: for an unknown name or a value the model cannot plan with (nothing is changed then)
         """
-        if "discount" in changes:
-            raise ValueError("discount is also the discount TT's value tokens were trained with; set it when training")
         policy = self.policy
-        config = replace_settings(policy.planner, changes, "planning", also=("planning_seed",))
+        config = replace_settings(policy.planner, changes, "planning", ("planning_seed",), _FIXED_AFTER_TRAINING)
         config.validate(policy.transition_dim, policy.model.block_size)
         policy.planner = config
         policy.planning_seed = int(changes.get("planning_seed", policy.planning_seed))
