@@ -28,5 +28,3 @@ def test_next_observations_and_terminations(tiny_dataset_id: str) -> None:
     assert len(truncated_ends) > 0 and (transitions.terminations[truncated_ends] == 0).all()
     assert transitions.terminations.sum() == episodes.terminations[last].sum() > 0
 
-    batch = transitions.sample(7, np.random.default_rng(0))
-    assert batch["observations"].shape == (7, 4) and batch["terminations"].shape == (7,)

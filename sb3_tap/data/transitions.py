@@ -59,18 +59,6 @@ class Transitions:
             "terminations": self.terminations,
         }
 
-    def sample(self, batch_size: int, rng: np.random.Generator | None = None) -> dict[str, np.ndarray]:
-        """
-        Uniformly sample a batch of transitions (with replacement).
-
-        :param batch_size: number of transitions.
-        :param rng: random generator (a fresh unseeded one when None).
-        :return: the batch, keyed like :meth:`arrays`.
-        """
-        rng = np.random.default_rng() if rng is None else rng
-        index = rng.integers(0, len(self), size=batch_size)
-        return {name: array[index] for name, array in self.arrays().items()}
-
     def __len__(self) -> int:
         """Number of transitions."""
         return len(self.rewards)
