@@ -27,4 +27,3 @@ def test_next_observations_and_terminations(tiny_dataset_id: str) -> None:
     truncated_ends = last[episodes.truncations[last]]
     assert len(truncated_ends) > 0 and (transitions.terminations[truncated_ends] == 0).all()
     assert transitions.terminations.sum() == episodes.terminations[last].sum() > 0
-

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,7 @@ from sb3_tap.common.callbacks import (
     save_atomically,
     standard_error,
 )
+from sb3_tap.common.files import atomic_path, write_json_atomically
 from sb3_tap.wrappers import reference_scores
 from sb3_tap.zoo.envs import make_eval_vec_env
 
@@ -42,6 +44,24 @@ def test_eval_callback_scores_and_final_evaluation(tiny_dataset_id: str, tmp_pat
     resumed.init_callback(model)
     assert resumed.evaluations_timesteps == [4, 8]
     assert resumed.best_mean_reward == max(float(np.mean(r)) for r in callback.evaluations_results[:2])
+
+
+@pytest.mark.parametrize("dropped_was_best", [True, False])
+def test_resume_drops_a_best_model_of_a_dropped_evaluation(
+    tiny_dataset_id: str, tmp_path: Path, dropped_was_best: bool
+) -> None:
+    model = tiny_bc(tiny_dataset_id)
+    results = [[1.0, 1.0], [5.0, 5.0]] if dropped_was_best else [[5.0, 5.0], [1.0, 1.0]]
+    np.savez(tmp_path / "evaluations.npz", timesteps=[4, 8], results=results, ep_lengths=[[3, 3], [3, 3]])
+    save_atomically(model, str(tmp_path / "best_model.zip"))
+    model.num_timesteps = 4  # resumed from update 4: the evaluation at 8 is redone
+    callback = NormalizedScoreEvalCallback(
+        make_eval_vec_env([tiny_dataset_id]), eval_freq=4, log_path=str(tmp_path), best_model_save_path=str(tmp_path)
+    )
+    callback.init_callback(model)
+    assert callback.evaluations_timesteps == [4] and callback.best_mean_reward == results[0][0]
+    # the best model came from update 8 in the first case: it is not this run's best any more
+    assert (tmp_path / "best_model.zip").exists() == (not dropped_was_best)
 
 
 def test_eval_callback_without_reference_scores(make_dataset, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
@@ -81,6 +101,19 @@ def test_save_atomically_replaces(tiny_dataset_id: str, tmp_path: Path) -> None:
     save_atomically(model, str(path))
     assert BC.load(path).num_timesteps == 0
     assert sorted(p.name for p in path.parent.iterdir()) == ["model.zip"]
+
+
+def test_atomic_path_leaves_the_old_file_on_error(tmp_path: Path) -> None:
+    path = tmp_path / "result.json"
+    write_json_atomically(path, {"score": 1})
+    with pytest.raises(RuntimeError), atomic_path(path) as temporary:
+        Path(temporary).write_text('{"sco')
+        raise RuntimeError("interrupted while writing")
+    assert json.loads(path.read_text()) == {"score": 1}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["result.json"]
+    with atomic_path(tmp_path / "evaluations.npz") as temporary:
+        np.savez(temporary, x=[1])  # the temporary name keeps the extension: savez appends nothing
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["evaluations.npz", "result.json"]
 
 
 def test_standard_error() -> None:

@@ -197,6 +197,39 @@ def test_resume_after_interruption(
     assert json.loads(run.result_file.read_text()) == result
 
 
+def test_interrupted_evaluation_is_redone_on_resume(
+    tiny_dataset_id: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from sb3_tap.common.callbacks import NormalizedScoreEvalCallback
+
+    original = NormalizedScoreEvalCallback.evaluate
+
+    def killed_at_20(self: NormalizedScoreEvalCallback) -> bool:
+        if self.num_timesteps == 20:
+            raise KeyboardInterrupt  # the job is killed while it evaluates update 20
+        return original(self)
+
+    run_dir = tmp_path / "run"
+    with monkeypatch.context() as patch:
+        patch.setattr(NormalizedScoreEvalCallback, "evaluate", killed_at_20)
+        assert main(train_args(tiny_dataset_id, tmp_path, "--run-dir", str(run_dir))) == 130
+    run = RunDir(run_dir)
+    # the checkpoint at 20 comes after its evaluation: the run resumes from 10 and evaluates 20 again
+    assert [step for step, _ in run.checkpoints()] == [10]
+    assert main(["train", "--resume", str(run_dir), "--no-progress", "--verbose", "0"]) == 0
+    with np.load(run.evaluations_file) as data:
+        assert list(data["timesteps"]) == [10, 20, 30]
+
+
+def test_unreadable_result_marks_an_incomplete_run(tmp_path: Path) -> None:
+    run = RunDir(tmp_path)
+    (tmp_path / "args.yml").write_text("algo: bc\ndatasets: [a/b/c-v0]\n")
+    run.result_file.write_text('{"algo": "bc", "fin')  # a result.json cut short by an older, non-atomic writer
+    assert run.result() is None and not run.is_complete()
+    run.result_file.write_text('{"algo": "bc"}')
+    assert run.is_complete()
+
+
 def bad(capsys: pytest.CaptureFixture[str], argv: list[str]) -> str:
     """Run ``main`` expecting exit code 2 and a one-line error without traceback; returns the line."""
     capsys.readouterr()

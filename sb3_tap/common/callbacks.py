@@ -9,7 +9,6 @@ from __future__ import annotations
 import glob
 import os
 import re
-import tempfile
 from collections.abc import Sequence
 from typing import Any
 
@@ -20,6 +19,7 @@ from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_tap.common.files import atomic_path
 from sb3_tap.data.scores import normalize_returns, reference_scores
 
 
@@ -29,16 +29,8 @@ def save_atomically(model: BaseAlgorithm, path: str) -> None:
     :param model: model to save
     :param path: destination (``.zip``)
     """
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=folder, suffix=".zip.partial")
-    try:
-        with os.fdopen(handle, "wb") as file:
-            model.save(file)
-        os.replace(temporary, path)
-    finally:
-        if os.path.exists(temporary):
-            os.remove(temporary)
+    with atomic_path(path) as temporary, open(temporary, "wb") as file:
+        model.save(file)
 
 
 def standard_error(values: Sequence[float] | np.ndarray) -> float:
@@ -117,9 +109,15 @@ class NormalizedScoreEvalCallback(EvalCallback):
                 self.evaluations_scores = [list(map(float, s)) for s in np.asarray(data["normalized_scores"])[keep]]
             if "successes" in data and len(data["successes"]) == len(keep):
                 self.evaluations_successes = [list(map(bool, s)) for s in np.asarray(data["successes"])[keep]]
+            dropped = [float(np.mean(r)) for r in np.asarray(data["results"])[~keep]]
         if self.evaluations_results:
             self.best_mean_reward = max(float(np.mean(r)) for r in self.evaluations_results)
             self.last_mean_reward = float(np.mean(self.evaluations_results[-1]))
+        # A best_model.zip saved by a dropped evaluation (one better than every kept one) is not this run's any more
+        if dropped and max(dropped) > self.best_mean_reward and self.best_model_save_path is not None:
+            best = os.path.join(self.best_model_save_path, "best_model.zip")
+            if os.path.isfile(best):
+                os.remove(best)
 
     def _on_step(self) -> bool:
         if self.eval_freq > 0 and self.num_timesteps % self.eval_freq == 0:
@@ -182,9 +180,8 @@ class NormalizedScoreEvalCallback(EvalCallback):
         if self.evaluations_successes and len(self.evaluations_successes) == len(self.evaluations_timesteps):
             arrays["successes"] = np.asarray(self.evaluations_successes)
         # Through a temporary file: an interruption while writing must not lose the earlier evaluations.
-        temporary = self.log_path + ".partial.npz"
-        np.savez(temporary, **arrays)
-        os.replace(temporary, self.log_path + ".npz")
+        with atomic_path(self.log_path + ".npz") as temporary:
+            np.savez(temporary, **arrays)
 
     def _log(self, returns: list[float], lengths: list[int], scores: list[float] | None) -> None:
         mean_reward, mean_length = float(np.mean(returns)), float(np.mean(lengths))

@@ -139,12 +139,16 @@ class RunDir:
         return list_checkpoints(str(self.path), CHECKPOINT_PREFIX)
 
     def is_complete(self) -> bool:
-        """Whether the run finished (its ``result.json`` is written after the final model)."""
-        return self.result_file.is_file()
+        """Whether the run finished (its ``result.json``, written whole after the final model, can be read)."""
+        return self.result() is not None
 
     def result(self) -> dict[str, Any] | None:
-        """The ``result.json`` of a complete run, else None."""
+        """The ``result.json`` of a complete run, else None (also for a file that does not parse: the run is redone)."""
         if not self.result_file.is_file():
             return None
-        with open(self.result_file) as handle:
-            return json.load(handle)
+        try:
+            with open(self.result_file) as handle:
+                data = json.load(handle)
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            return None
+        return data if isinstance(data, dict) else None

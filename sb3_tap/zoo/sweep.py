@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from sb3_tap.common.files import write_text_atomically
 from sb3_tap.zoo.config import check_hyperparams, load_yaml, resolve_hyperparams
 from sb3_tap.zoo.errors import ZooError
 from sb3_tap.zoo.registry import canonical_algo, get_algo_class, suggestion
@@ -233,9 +234,7 @@ def write_report(sweep: Sweep) -> str:
     write_csv(rows, sweep.results_csv)
     table = markdown_table(rows, [(d.label, d.environment) for d in sweep.datasets], sweep.algos, title=f"{sweep.name}")
     finished = f"{len(rows)} of {len(sweep.runs)} runs finished.\n"
-    temporary = sweep.table_md.with_suffix(".md.partial")
-    temporary.write_text(table + "\n" + finished)
-    temporary.replace(sweep.table_md)
+    write_text_atomically(sweep.table_md, table + "\n" + finished)
     return table
 
 

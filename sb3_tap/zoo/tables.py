@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from sb3_tap.common.files import atomic_path
 from sb3_tap.zoo.registry import display_name
 
 #: Environment names as the paper writes them (others are capitalised).
@@ -131,14 +132,11 @@ def write_csv(rows: Sequence[ResultRow], path: str | Path) -> None:
     :param rows: the finished runs
     :param path: destination
     """
-    path = Path(path)
-    temporary = path.with_suffix(".csv.partial")
-    with open(temporary, "w", newline="") as handle:
+    with atomic_path(path) as temporary, open(temporary, "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=CSV_FIELDS)
         writer.writeheader()
         for row in rows:
             writer.writerow({field: getattr(row, field) for field in CSV_FIELDS})
-    temporary.replace(path)
 
 
 def read_csv(path: str | Path) -> list[ResultRow]:

@@ -13,7 +13,6 @@ so later edits of the YAML files do not change a half-done run). A complete run 
 
 from __future__ import annotations
 
-import json
 import os
 import secrets
 import shlex
@@ -23,6 +22,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from sb3_tap.common.files import write_json_atomically
 from sb3_tap.zoo.config import (
     check_hyperparams,
     constructor_kwargs,
@@ -252,8 +252,6 @@ def _callbacks(plan: _Plan, model: Any, options: TrainOptions) -> tuple[list[Any
 
     hp = plan.hyperparams
     callbacks: list[Any] = []
-    if hp["checkpoint_freq"] and hp["checkpoint_freq"] > 0:
-        callbacks.append(ResumableCheckpointCallback(hp["checkpoint_freq"], str(plan.run.path), CHECKPOINT_PREFIX))
     evaluation = None
     if hp["eval_episodes"] and hp["eval_episodes"] > 0:
         # More envs than episodes would only step envs whose episodes are never counted.
@@ -271,6 +269,10 @@ def _callbacks(plan: _Plan, model: Any, options: TrainOptions) -> tuple[list[Any
             warn=False,
         )
         callbacks.append(evaluation)
+    # After the evaluation: a run killed while evaluating update k resumes from the checkpoint before k and
+    # evaluates k again (a checkpoint at k taken first would resume past the lost evaluation).
+    if hp["checkpoint_freq"] and hp["checkpoint_freq"] > 0:
+        callbacks.append(ResumableCheckpointCallback(hp["checkpoint_freq"], str(plan.run.path), CHECKPOINT_PREFIX))
     return callbacks, evaluation
 
 
@@ -351,8 +353,7 @@ def train(options: TrainOptions) -> RunDir:
     wall = time.perf_counter() - start
     save_atomically(model, str(run.final_model(slug)))
     result = _result(plan, model, evaluation, wall, int(model.num_timesteps) - start_updates)
-    with open(run.result_file, "w") as handle:
-        json.dump(result, handle, indent=2)
+    write_json_atomically(run.result_file, result)  # last, and whole: its presence marks the run complete
     if options.verbose:
         final = result.get("final", {})
         score = final.get("normalized_score")
