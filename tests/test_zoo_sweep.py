@@ -189,6 +189,10 @@ def test_sweep_bad_input(tiny_dataset_id: str, tmp_path: Path, capsys: pytest.Ca
     write_sweep(path, [tiny_dataset_id], {"bc": {"seeds": "zero"}})
     assert "seeds of algos.bc must be an integer" in bad_sweep(capsys, path)
     assert "file not found" in bad_sweep(capsys, tmp_path / "missing.yml")
+    write_sweep(path, [{"ids": []}], {"bc": {}})
+    assert "ids must be a dataset id or a non-empty list of ids, got []" in bad_sweep(capsys, path)
+    write_sweep(path, [tiny_dataset_id], [["bc"]])
+    assert "expected an algorithm name or {name: {seeds, params, profile}}" in bad_sweep(capsys, path)
     assert not (tmp_path / "sweep_logs").exists()  # nothing ran
 
 
@@ -234,3 +238,18 @@ def test_flatten_params_round_trip() -> None:
 
     params = {"batch_size": 32, "planner": "beam", "termination_penalty": None, "policy_kwargs": {"net_arch": [16, 16]}}
     assert parse_params(flatten_params(params)) == params
+    # a mapping keyed by class paths is one value, not nested keys
+    wrapper = {"env_wrapper": {"sb3_tap.wrappers.NormalizedScoreWrapper": {"ref_min_score": 0.0, "ref_max_score": 1.0}}}
+    assert parse_params(flatten_params(wrapper)) == wrapper
+
+
+def test_sweep_and_algo_params_merge_key_by_key(tiny_dataset_id: str, tmp_path: Path) -> None:
+    path = write_sweep(
+        tmp_path / "sweep.yml",
+        [tiny_dataset_id],
+        [{"bc": {"params": {"policy_kwargs": {"net_arch": [8]}}}}, "iql"],  # algos as a list of names and mappings
+        params={"n_timesteps": 5, "policy_kwargs": {"activation_fn": "tanh"}},
+    )
+    runs = {run.algo: run for run in load_sweep(path).runs}
+    assert runs["bc"].params == {"n_timesteps": 5, "policy_kwargs": {"activation_fn": "tanh", "net_arch": [8]}}
+    assert runs["iql"].params == {"n_timesteps": 5, "policy_kwargs": {"activation_fn": "tanh"}}

@@ -257,13 +257,31 @@ def test_bad_input(tiny_dataset_id: str, tmp_path: Path, capsys: pytest.CaptureF
     assert "unknown profile 'gpu'" in bad(capsys, [*base, "--algo", "tap", "--profile", "gpu"])
     err = bad(capsys, [*base, "--algo", "tap", "-params", *TINY_TAP, "sequence_length:13"])
     assert "cannot build TAP" in err and "sequence_length" in err
-    assert not (tmp_path / "tap").exists()  # nothing was written for bad input
+    assert "n_timesteps must be an integer >= 1, got 'abc'" in bad(
+        capsys, [*base, "--algo", "tap", "-params", "n_timesteps:abc"]
+    )
+    assert "eval_freq must be an integer >= 0" in bad(capsys, [*base, "--algo", "tap", "-params", "eval_freq:1.5"])
+    err = bad(capsys, [*base, "--algo", "tap", "-params", "policy_kwargs.n_layer:2.0"])
+    assert "policy_kwargs.n_layer must be an integer (its default is 4), got 2.0" in err
+    err = bad(capsys, [*base, "--algo", "iql", "-params", "actor_learning_rate:lin_3e-4"])
+    assert "actor_learning_rate must be a number (or null; it is float | None), got 'lin_3e-4'" in err
+    assert "mixed_precision must be true or false" in bad(capsys, [*base, "--algo", "tap", "-params", "mixed_precision:1"])
+    err = bad(capsys, [*base, "--algo", "tap", "-params", *TINY_TAP, "env_wrapper:no_such_module.Wrapper"])
+    assert "no_such_module" in err
+    assert not (tmp_path / "tap").exists() and not (tmp_path / "iql").exists()  # nothing was written for bad input
 
     # a YAML file with a key the algorithm does not take names the key and the file section
     (tmp_path / "conf").mkdir()
     (tmp_path / "conf" / "bc.yml").write_text("default:\n  n_timesteps: 5\n  learning_rat: 0.1\n")
     err = bad(capsys, [*base, "--algo", "bc", "--conf-dir", str(tmp_path / "conf")])
     assert "BC does not take 'learning_rat' (did you mean 'learning_rate'?)" in err and "bc.yml:default" in err
+    # a misspelt section would match no dataset: its settings would silently never apply
+    (tmp_path / "conf" / "bc.yml").write_text("defualt:\n  n_timesteps: 5\n")
+    err = bad(capsys, [*base, "--algo", "bc", "--conf-dir", str(tmp_path / "conf")])
+    assert "unknown section 'defualt'" in err and "(did you mean 'default'?)" in err
+    (tmp_path / "conf" / "bc.yml").write_text("profiles:\n  cpu:\n    defaults: {n_timesteps: 5}\n")
+    err = bad(capsys, [*base, "--algo", "bc", "--conf-dir", str(tmp_path / "conf"), "--profile", "cpu"])
+    assert "unknown section 'defaults' in profile 'cpu'" in err
 
     # directories that are not runs
     (tmp_path / "empty").mkdir()

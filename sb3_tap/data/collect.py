@@ -577,7 +577,9 @@ def generate_datasets(
     policy_name = "MultiInputPolicy" if isinstance(env.observation_space, spaces.Dict) else "MlpPolicy"
     kwargs = dict(sac_kwargs or {})
     # The medium-replay dataset needs every transition in order, so the buffer must not wrap around.
-    kwargs["buffer_size"] = max(int(kwargs.get("buffer_size", 1_000_000)), sac_steps)
+    # One more than the steps: a buffer filled to exactly its size wraps (pos back to 0, full), and the first
+    # sac_steps transitions could then no longer be told apart from a buffer that has overwritten them.
+    kwargs["buffer_size"] = max(int(kwargs.get("buffer_size", 1_000_000)), sac_steps + 1)
     model = SAC(policy_name, env, learning_starts=learning_starts, seed=seed, device=device, verbose=0, **kwargs)
     callback = _checkpoint_callback(eval_env, checkpoint_freq, eval_episodes, work / "checkpoints", verbose)
     model.learn(total_timesteps=sac_steps, callback=callback, progress_bar=progress_bar)

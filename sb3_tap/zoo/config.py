@@ -181,6 +181,22 @@ def matching_sections(sections: dict[str, Any], dataset_ids: Sequence[str]) -> l
     return [key for _, key in sorted(ranked)]
 
 
+def _check_section_keys(sections: dict[str, Any], where: str, allowed: Sequence[str]) -> None:
+    """Reject a section key that is neither one of ``allowed``, a dataset id (``namespace/.../name-vN``) nor a glob.
+
+    A misspelt ``defualt:`` would otherwise match no dataset and its settings would silently never apply.
+    """
+    for key in sections:
+        if not isinstance(key, str):
+            raise ZooError(f"section keys of {where} must be strings, got {key!r}")
+        if key in allowed or _is_glob(key) or "/" in key:
+            continue
+        raise ZooError(
+            f"unknown section {key!r} in {where}{suggestion(key, list(allowed))}: expected "
+            f"{', '.join(allowed)}, a dataset id (namespace/name-vN) or a glob pattern such as '*/hopper/*'"
+        )
+
+
 def _check_mapping(value: Any, where: str) -> dict[str, Any]:
     if value is None:
         return {}
@@ -202,6 +218,7 @@ def _profile_chain(profiles: dict[str, Any], name: str, path: Path) -> list[tupl
             raise ZooError(f"profile {current!r} of {path} extends itself ({' -> '.join([*seen, current])})")
         seen.append(current)
         profile = _check_mapping(profiles[current], f"profile {current!r} of {path}")
+        _check_section_keys(profile, f"profile {current!r} of {path}", allowed=(DEFAULT_KEY, EXTENDS_KEY))
         chain.insert(0, (current, profile))
         current = profile.get(EXTENDS_KEY)
     return chain
@@ -226,6 +243,7 @@ def resolve_hyperparams(
     algo = canonical_algo(algo)
     path = Path(config_dir or default_config_dir()) / f"{algo}.yml"
     content = _check_mapping(load_yaml(path), str(path))
+    _check_section_keys(content, str(path), allowed=(DEFAULT_KEY, PROFILES_KEY))
     layers: list[tuple[str, dict[str, Any]]] = []
     for key in matching_sections(content, dataset_ids):
         layers.append((f"{path.name}:{key}", _check_mapping(content[key], f"{path}: {key!r}")))
@@ -284,6 +302,11 @@ def check_hyperparams(algo_cls: type, hyperparams: dict[str, Any], sources: Sequ
         if key not in accepted and key not in ZOO_KEYS:
             known = sorted(accepted | set(ZOO_KEYS))
             raise ZooError(f"{algo_cls.__name__} does not take {key!r}{suggestion(key, known)}{where}")
+    _check_zoo_values(hyperparams, where)
+    parameters = constructor_parameters(algo_cls)
+    for key, value in hyperparams.items():
+        if key in parameters:
+            _check_value_type(key, value, parameters[key].default, where, parameters[key].annotation)
     policy_kwargs = hyperparams.get("policy_kwargs") or {}
     if not isinstance(policy_kwargs, dict):
         raise ZooError(f"policy_kwargs must be a mapping, got {policy_kwargs!r}{where}")
@@ -291,13 +314,86 @@ def check_hyperparams(algo_cls: type, hyperparams: dict[str, Any], sources: Sequ
     aliases = getattr(algo_cls, "policy_aliases", {})
     if policy not in aliases:
         raise ZooError(f"{algo_cls.__name__} has no policy {policy!r}{suggestion(str(policy), list(aliases))}{where}")
-    policy_params = set(constructor_parameters(aliases[policy])) - {"observation_space", "action_space", "lr_schedule"}
-    for key in policy_kwargs:
+    policy_parameters = constructor_parameters(aliases[policy])
+    policy_params = set(policy_parameters) - {"observation_space", "action_space", "lr_schedule"}
+    for key, value in policy_kwargs.items():
         if key not in policy_params:
             raise ZooError(
                 f"{aliases[policy].__name__} does not take policy_kwargs key {key!r}"
                 f"{suggestion(key, sorted(policy_params))}{where}"
             )
+        parameter = policy_parameters[key]
+        _check_value_type(f"policy_kwargs.{key}", value, parameter.default, where, parameter.annotation)
+
+
+def _is_integer(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+# Zoo keys: (check, what is expected); None is allowed for the optional ones.
+_ZOO_VALUE_CHECKS: dict[str, tuple[Any, str, bool]] = {
+    "n_timesteps": (lambda v: _is_integer(v) and v >= 1, "an integer >= 1", False),
+    "eval_freq": (lambda v: _is_integer(v) and v >= 0, "an integer >= 0 (0: only at the end)", True),
+    "eval_episodes": (lambda v: _is_integer(v) and v >= 0, "an integer >= 0", True),
+    "n_envs": (lambda v: _is_integer(v) and v >= 1, "an integer >= 1", False),
+    "checkpoint_freq": (lambda v: _is_integer(v) and v >= 0, "an integer >= 0 (0: none)", True),
+    "log_interval": (lambda v: _is_integer(v) and v >= 0, "an integer >= 0", True),
+    "eval_deterministic": (lambda v: isinstance(v, bool), "true or false", False),
+    "policy": (lambda v: isinstance(v, str), "a policy alias such as MlpPolicy", False),
+}
+
+
+def _check_zoo_values(hyperparams: dict[str, Any], where: str) -> None:
+    for key, (check, expected, optional) in _ZOO_VALUE_CHECKS.items():
+        value = hyperparams.get(key)
+        if value is None and (optional or key not in hyperparams):
+            continue
+        if not check(value):
+            raise ZooError(f"{key} must be {expected}, got {value!r}{where}")
+
+
+def _example_of(annotation: Any) -> Any:
+    """A value of the type an optional argument's annotation names (``"float | None"`` -> 0.0), or None."""
+    text = annotation if isinstance(annotation, str) else getattr(annotation, "__name__", str(annotation))
+    parts = {part.strip() for part in text.split("|")} - {"None"}
+    examples = {frozenset({"bool"}): False, frozenset({"int"}): 0, frozenset({"float"}): 0.0}
+    if parts == {"int", "float"}:
+        return 0.0
+    return examples.get(frozenset(parts))
+
+
+def _check_value_type(key: str, value: Any, default: Any, where: str, annotation: Any = None) -> None:
+    """Reject a value whose type cannot be what the argument's default says (a string for a number, ...).
+
+    Arguments without a default, None values, and optional arguments whose annotation is not a plain number or
+    flag are left to the algorithm.
+    """
+    if value is None or default is inspect.Parameter.empty:
+        return
+    shown = f" (its default is {default!r})"
+    if default is None:
+        # an optional argument: its annotation says what it takes when given (``float | None`` -> a number)
+        default, shown = _example_of(annotation), f" (or null; it is {annotation})"
+        if default is None:
+            return
+    if isinstance(default, bool):
+        ok, expected = isinstance(value, bool), "true or false"
+    elif isinstance(default, int):
+        ok, expected = _is_integer(value), "an integer"
+    elif isinstance(default, float):
+        schedulable = key == "learning_rate"  # SB3 takes a schedule there (see constructor_kwargs)
+        schedule = schedulable and isinstance(value, str) and value.startswith("lin_")
+        ok, expected = _is_number(value) or schedule, "a number" + (" or lin_<number>" if schedulable else "")
+    elif isinstance(default, str):
+        ok, expected = isinstance(value, str), "a string"
+    else:
+        return
+    if not ok:
+        raise ZooError(f"{key} must be {expected}{shown}, got {value!r}{where}")
 
 
 # --------------------------------------------------------------------------------------------------------------------
@@ -331,13 +427,13 @@ def constructor_kwargs(hyperparams: dict[str, Any]) -> dict[str, Any]:
     policy_kwargs = kwargs.get("policy_kwargs")
     if isinstance(policy_kwargs, dict) and isinstance(policy_kwargs.get("activation_fn"), str):
         policy_kwargs["activation_fn"] = _activation(policy_kwargs["activation_fn"])
-    for key in ("learning_rate", "actor_learning_rate"):
-        value = kwargs.get(key)
-        if isinstance(value, str) and value.startswith("lin_"):
-            try:
-                kwargs[key] = _linear_schedule(float(value[4:]))
-            except ValueError as error:
-                raise ZooError(f"{key}: {value!r} is not lin_<number>") from error
+    # Only SB3's learning_rate takes a schedule; the baselines' actor_learning_rate is a number they schedule themselves.
+    value = kwargs.get("learning_rate")
+    if isinstance(value, str) and value.startswith("lin_"):
+        try:
+            kwargs["learning_rate"] = _linear_schedule(float(value[4:]))
+        except ValueError as error:
+            raise ZooError(f"learning_rate: {value!r} is not lin_<number>") from error
     return kwargs
 
 

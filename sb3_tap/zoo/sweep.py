@@ -36,7 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from sb3_tap.common.files import write_text_atomically
-from sb3_tap.zoo.config import check_hyperparams, load_yaml, resolve_hyperparams
+from sb3_tap.zoo.config import check_hyperparams, deep_merge, load_yaml, resolve_hyperparams
 from sb3_tap.zoo.errors import ZooError
 from sb3_tap.zoo.registry import canonical_algo, get_algo_class, suggestion
 from sb3_tap.zoo.runs import RunDir, dataset_slug
@@ -113,12 +113,41 @@ def _dataset(entry: Any, where: str) -> SweepDataset:
         labels = dataset_labels(ids)
     elif isinstance(entry, dict) and "ids" in entry:
         _unknown_keys(entry, {"ids", "label", "environment"}, where)
-        ids = [entry["ids"]] if isinstance(entry["ids"], str) else list(entry["ids"])
+        ids = [entry["ids"]] if isinstance(entry["ids"], str) else entry["ids"]
+        if not isinstance(ids, list) or not ids or not all(isinstance(item, str) for item in ids):
+            raise ZooError(f"{where}: ids must be a dataset id or a non-empty list of ids, got {entry['ids']!r}")
         default = dataset_labels(ids)
         labels = (str(entry.get("label", default[0])), str(entry.get("environment", default[1])))
     else:
         raise ZooError(f"{where}: a dataset entry is an id, a list of ids or {{ids: [...], label: ...}}, got {entry!r}")
     return SweepDataset(ids, *labels)
+
+
+def _algo_specs(field: Any, where: str) -> dict[str, Any]:
+    """``{name: spec}`` from ``algos:`` written as a mapping, or as a list of names and one-key mappings."""
+    if isinstance(field, dict):
+        return dict(field)
+    if isinstance(field, list):
+        specs: dict[str, Any] = {}
+        for item in field:
+            if isinstance(item, str):
+                specs[item] = {}
+            elif isinstance(item, dict) and len(item) == 1:
+                specs.update(item)
+            else:
+                raise ZooError(
+                    f"algos of {where}: expected an algorithm name or {{name: {{seeds, params, profile}}}}, got {item!r}"
+                )
+        return specs
+    raise ZooError(f"algos of {where} must be a mapping or a list of algorithm names, got {field!r}")
+
+
+def _check_params(value: Any, where: str) -> dict[str, Any]:
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise ZooError(f"{where} must be a mapping, got {value!r}")
+    return value
 
 
 def flatten_params(params: dict[str, Any], prefix: str = "") -> list[str]:
@@ -129,7 +158,9 @@ def flatten_params(params: dict[str, Any], prefix: str = "") -> list[str]:
     """
     items = []
     for key, value in params.items():
-        if isinstance(value, dict) and value:
+        # Only mappings keyed by names merge key by key (policy_kwargs); one keyed by dotted class paths
+        # (env_wrapper: {module.Class: {...}}) is a value, which dotted keys would split apart.
+        if isinstance(value, dict) and value and all(isinstance(name, str) and name.isidentifier() for name in value):
             items.extend(flatten_params(value, f"{prefix}{key}."))
         else:
             items.append(f"{prefix}{key}:{value!r}")
@@ -154,14 +185,11 @@ def load_sweep(path: str | Path, log_folder: str | None = None) -> Sweep:
     name = str(data.get("name", path.stem))
     folder = Path(log_folder or data.get("log_folder") or Path("logs") / "sweeps" / name)
     default_seeds = _seeds(data.get("seeds", [0]), str(path))
-    params = data.get("params") or {}
-    if not isinstance(params, dict):
-        raise ZooError(f"params of {path} must be a mapping")
+    params = _check_params(data.get("params"), f"params of {path}")
     if not isinstance(data["datasets"], list):
         raise ZooError(f"datasets of {path} must be a list")
     datasets = [_dataset(entry, f"datasets of {path}") for entry in data["datasets"]]
-    algos_field = data["algos"]
-    algo_specs = {name: {} for name in algos_field} if isinstance(algos_field, list) else dict(algos_field)
+    algo_specs = _algo_specs(data["algos"], str(path))
     sweep = Sweep(name, folder, datasets, [])
     order: list[tuple[int, int, int]] = []  # (seed rank, dataset, algorithm) of each run
     for algo_index, (raw_name, spec) in enumerate(algo_specs.items()):
@@ -171,7 +199,7 @@ def load_sweep(path: str | Path, log_folder: str | None = None) -> Sweep:
             raise ZooError(f"algos.{raw_name} of {path} must be a mapping (seeds, params, profile)")
         _unknown_keys(spec, ALGO_KEYS, f"algos.{raw_name} of {path}")
         sweep.algos.append(algo)
-        algo_params = {**params, **(spec.get("params") or {})}
+        algo_params = deep_merge(params, _check_params(spec.get("params"), f"algos.{raw_name}.params of {path}"))
         seeds = _seeds(spec["seeds"], f"algos.{raw_name}") if "seeds" in spec else default_seeds
         profile = spec.get("profile", data.get("profile"))
         for dataset_index, dataset in enumerate(datasets):

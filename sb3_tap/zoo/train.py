@@ -334,12 +334,13 @@ def train(options: TrainOptions) -> RunDir:
     else:
         tensorboard_log = str(run.path / "tensorboard")
     resuming = plan.checkpoint is not None
-    model = _build_model(plan, options, tensorboard_log)  # before writing anything: bad values leave no run behind
+    # The model, the evaluation env and the callbacks first: bad values (or a bad env_wrapper) leave no run behind.
+    model = _build_model(plan, options, tensorboard_log)
+    callbacks, evaluation = _callbacks(plan, model, options)
     _write_run_files(plan, options)
     if options.verbose:
         what = f"resuming from {plan.checkpoint} (update {model.num_timesteps})" if resuming else "starting"
         print(f"{plan.algo} on {'+'.join(plan.datasets)} (seed {plan.seed}): {what}; run directory {run.path}")
-    callbacks, evaluation = _callbacks(plan, model, options)
     remaining = max(int(plan.hyperparams["n_timesteps"]) - int(model.num_timesteps), 0)
     start, start_updates = time.perf_counter(), int(model.num_timesteps)
     model.learn(
