@@ -189,6 +189,10 @@ def test_sweep_bad_input(tiny_dataset_id: str, tmp_path: Path, capsys: pytest.Ca
     write_sweep(path, [tiny_dataset_id], {"bc": {"seeds": "zero"}})
     assert "seeds of algos.bc must be an integer" in bad_sweep(capsys, path)
     assert "file not found" in bad_sweep(capsys, tmp_path / "missing.yml")
+    write_sweep(path, [tiny_dataset_id, {"ids": [tiny_dataset_id], "label": "Other"}], {"bc": {}, "BC": {}})
+    assert "'BC' is 'bc' again" in bad_sweep(capsys, path)
+    write_sweep(path, [tiny_dataset_id, [tiny_dataset_id]], {"bc": {}})
+    assert "would share the table row" in bad_sweep(capsys, path)
     write_sweep(path, [{"ids": []}], {"bc": {}})
     assert "ids must be a dataset id or a non-empty list of ids, got []" in bad_sweep(capsys, path)
     write_sweep(path, [tiny_dataset_id], [["bc"]])
@@ -230,7 +234,7 @@ def test_labels_and_table_layout() -> None:
     assert table[2] == "| Medium | Hopper | 40.0 | **55.0 ± 5.0** |"
     assert table[3] == "| Expert | Hopper | **90.0** | — |"
     assert table[4] == "| **Mean** | | 65.0 | 55.0 (1/2) |"
-    assert "seeds: BC 1, TAP 2" in table[6]
+    assert "seeds per dataset: BC 1, TAP 0-2." in table[6]  # TAP: 2 seeds on Medium, none on Expert
 
 
 def test_flatten_params_round_trip() -> None:

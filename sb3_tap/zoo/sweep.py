@@ -189,11 +189,23 @@ def load_sweep(path: str | Path, log_folder: str | None = None) -> Sweep:
     if not isinstance(data["datasets"], list):
         raise ZooError(f"datasets of {path} must be a list")
     datasets = [_dataset(entry, f"datasets of {path}") for entry in data["datasets"]]
+    # The table's rows are (label, environment): two datasets with one label would pool their seeds in one cell.
+    rows: dict[tuple[str, str], list[str]] = {}
+    for dataset in datasets:
+        rows.setdefault((dataset.label, dataset.environment), []).append("+".join(dataset.ids))
+    for (label, environment), ids in rows.items():
+        if len(ids) > 1:
+            raise ZooError(
+                f"datasets of {path}: {' and '.join(ids)} would share the table row {label} / {environment}; "
+                "give them distinct labels ({ids: [...], label: ...})"
+            )
     algo_specs = _algo_specs(data["algos"], str(path))
     sweep = Sweep(name, folder, datasets, [])
     order: list[tuple[int, int, int]] = []  # (seed rank, dataset, algorithm) of each run
     for algo_index, (raw_name, spec) in enumerate(algo_specs.items()):
         algo = canonical_algo(str(raw_name))
+        if algo in sweep.algos:
+            raise ZooError(f"algos of {path}: {raw_name!r} is {algo!r} again (each algorithm once; seeds go in seeds:)")
         spec = spec or {}
         if not isinstance(spec, dict):
             raise ZooError(f"algos.{raw_name} of {path} must be a mapping (seeds, params, profile)")

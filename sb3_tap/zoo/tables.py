@@ -198,6 +198,13 @@ def score_cell(values: Sequence[float] | None, bold: bool = False) -> str:
     return f"**{text}**" if bold else text
 
 
+def _seed_counts(cells: dict[tuple[str, str, str], list[float]], datasets: Sequence[tuple[str, str]], algo: str) -> str:
+    """How many seeds the algorithm's cells hold: ``2``, or ``1-2`` when the datasets differ."""
+    counts = [len(cells.get((dataset, environment, algo), [])) for dataset, environment in datasets]
+    low, high = min(counts, default=0), max(counts, default=0)
+    return str(high) if low == high else f"{low}-{high}"
+
+
 def markdown_table(
     rows: Sequence[ResultRow],
     datasets: Sequence[tuple[str, str]] | None = None,
@@ -236,10 +243,11 @@ def markdown_table(
             suffix = "" if len(row_means) == len(datasets) else f" ({len(row_means)}/{len(datasets)})"
             mean_cells.append(f"{np.mean(row_means):.1f}{suffix}")
     lines.append("| **Mean** | | " + " | ".join(mean_cells) + " |")
-    seeds = {algo: sorted({row.seed for row in rows if row.algo == algo}) for algo in algos}
     lines.append("")
     lines.append(
         "D4RL normalised score (x100) of the final evaluation; mean ± standard error over seeds (mean only for one seed); "
-        "seeds: " + ", ".join(f"{display_name(algo)} {len(seeds[algo])}" for algo in algos) + "."
+        "seeds per dataset: "
+        + ", ".join(f"{display_name(algo)} {_seed_counts(cells, datasets, algo)}" for algo in algos)
+        + "."
     )
     return "\n".join(lines) + "\n"
