@@ -13,7 +13,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from stable_baselines3.common.callbacks import EvalCallback
+from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.logger import KVWriter, Logger
 from stable_baselines3.common.monitor import Monitor
@@ -320,6 +320,34 @@ def test_mixed_precision_runs(algorithm: type[OfflineAlgorithm], tiny_dataset_id
 
 # ----------------------------------------------------------------------------------------------------------------------
 # SB3 API
+
+
+class SaveAndStop(BaseCallback):
+    def __init__(self, at: int, path: str) -> None:
+        super().__init__()
+        self.at, self.path = at, path
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps < self.at:
+            return True
+        self.model.save(self.path)
+        return False
+
+
+@pytest.mark.parametrize("algorithm", ALGORITHMS)
+def test_resume_from_a_checkpoint_continues_exactly(
+    algorithm: type[OfflineAlgorithm], tiny_dataset_id: str, tmp_path: Path
+) -> None:
+    uninterrupted = algorithm("MlpPolicy", tiny_dataset_id, **SMALL)
+    uninterrupted.learn(20, log_interval=0)
+    first = algorithm("MlpPolicy", tiny_dataset_id, **SMALL)
+    # the run is stopped after a checkpoint at update 10 (as a killed zoo run): its schedules still span 20 updates
+    first.learn(20, log_interval=0, callback=SaveAndStop(10, str(tmp_path / "checkpoint")))
+    torch.manual_seed(123)  # whatever ran in between: the checkpoint brings its own random states
+    resumed = algorithm.load(tmp_path / "checkpoint", dataset=tiny_dataset_id)
+    resumed.learn(10, log_interval=0, reset_num_timesteps=False)
+    for (name, a), b in zip(uninterrupted.policy.state_dict().items(), resumed.policy.state_dict().values(), strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=0, msg=name)
 
 
 @pytest.mark.parametrize("algorithm", ALGORITHMS)

@@ -96,6 +96,20 @@ def test_save_load_round_trip_gives_identical_actions(tiny_dataset_id: str, tmp_
     assert resumed.num_timesteps == 45
 
 
+def test_resume_from_a_checkpoint_continues_exactly(tiny_dataset_id: str, tmp_path: Path) -> None:
+    # dropout on and the prior stage reached after the checkpoint: every random draw and both stages must line up
+    settings = dict(prior_start=14, policy_kwargs={**TINY, "dropout": 0.1})
+    uninterrupted = tiny_tap(tiny_dataset_id, **settings)
+    uninterrupted.learn(20, log_interval=0)
+    first = tiny_tap(tiny_dataset_id, **settings)
+    first.learn(20, log_interval=0, callback=CheckpointCallback(10, str(tmp_path), name_prefix="tap"), progress_bar=False)
+    torch.manual_seed(123)  # whatever ran in between: the checkpoint brings its own random states
+    resumed = TAP.load(tmp_path / "tap_10_steps.zip", dataset=tiny_dataset_id)
+    resumed.learn(10, log_interval=0, reset_num_timesteps=False)
+    for (name, a), b in zip(uninterrupted.policy.state_dict().items(), resumed.policy.state_dict().values(), strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=0, msg=name)
+
+
 def test_set_planning_changes_the_search_and_is_saved(tiny_dataset_id: str, tmp_path: Path) -> None:
     model = tiny_tap(tiny_dataset_id)
     model.learn(40, log_interval=0)

@@ -216,6 +216,28 @@ class OfflineAlgorithm(BaseAlgorithm):
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_episodes", "_sampler", "_generator"]
 
+    def save(self, path: Any, exclude: Any = None, include: Any = None) -> None:
+        """SB3's ``save``, with the random states training goes on from (minibatch draws, dropout and noise), so that
+        ``load`` + ``learn(..., reset_num_timesteps=False)`` continues exactly where an uninterrupted run would be."""
+        self._saved_generator_state = self._generator.get_state() if self._generator is not None else None
+        self._saved_torch_rng_state = torch.get_rng_state()
+        self._saved_cuda_rng_states = torch.cuda.get_rng_state_all() if torch.cuda.is_initialized() else None
+        try:
+            super().save(path, exclude, include)
+        finally:
+            self._saved_torch_rng_state = self._saved_cuda_rng_states = None
+            self._saved_generator_state = None
+
+    def _restore_rng_states(self) -> None:
+        """Put back the global random states a checkpoint was saved with (the minibatch generator's is used lazily)."""
+        torch_state = getattr(self, "_saved_torch_rng_state", None)
+        if torch_state is not None:
+            torch.set_rng_state(torch_state)
+        cuda_states = getattr(self, "_saved_cuda_rng_states", None)
+        if cuda_states is not None and torch.cuda.is_available() and len(cuda_states) == torch.cuda.device_count():
+            torch.cuda.set_rng_state_all(cuda_states)
+        self._saved_torch_rng_state = self._saved_cuda_rng_states = None
+
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         """The policy and every optimizer it holds, so that training resumes exactly after ``load``."""
         optimizers = sorted(name for name, value in vars(self.policy).items() if isinstance(value, torch.optim.Optimizer))
@@ -258,7 +280,12 @@ class OfflineAlgorithm(BaseAlgorithm):
             self._normalization_fitted = True
         if self._generator is None:
             self._generator = torch.Generator(device=self.device)
-            self._generator.manual_seed(self.seed if self.seed is not None else int(torch.randint(2**31, ()).item()))
+            saved = getattr(self, "_saved_generator_state", None)
+            self._saved_generator_state = None
+            try:  # a loaded checkpoint goes on with the minibatches where the saved run was
+                self._generator.set_state(saved)
+            except (TypeError, RuntimeError):  # none saved, or saved on another kind of device: a fresh seed
+                self._generator.manual_seed(self.seed if self.seed is not None else int(torch.randint(2**31, ()).item()))
         return self._sampler
 
     def _next_batch(self) -> dict[str, torch.Tensor]:
@@ -354,6 +381,7 @@ class OfflineAlgorithm(BaseAlgorithm):
         """
         planning = {name: kwargs.pop(name) for name in list(kwargs) if name in cls.planning_settings}
         model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
+        model._restore_rng_states()
         if planning:
             model.set_planning(**planning)
         if dataset is not None:
