@@ -310,6 +310,15 @@ def test_iql_locomotion_reward_scaling(tiny_dataset_id: str) -> None:
         IQL("MlpPolicy", tiny_dataset_id, reward_scaling="antmaze", **SMALL)
 
 
+def test_antmaze_reward_shaping_scale_and_bias(tiny_dataset_id: str) -> None:
+    # CQL's AntMaze shaping, 4 * (r - 0.5), from zoo_configs/cql.yml
+    model = CQL("MlpPolicy", tiny_dataset_id, reward_scaling=4.0, reward_bias=-2.0, **SMALL)
+    rewards = model._training_sampler().arrays["rewards"].numpy()
+    np.testing.assert_allclose(rewards, 4.0 * (load_episodes(tiny_dataset_id).rewards - 0.5), rtol=1e-6)
+    with pytest.raises(ValueError, match="reward_bias must be a number, got 'minus one'"):
+        IQL("MlpPolicy", tiny_dataset_id, reward_bias="minus one", **SMALL)
+
+
 @pytest.mark.parametrize("algorithm", [IQL, CQL, TD3BC])
 def test_mixed_precision_runs(algorithm: type[OfflineAlgorithm], tiny_dataset_id: str) -> None:
     model = algorithm("MlpPolicy", tiny_dataset_id, mixed_precision=True, **SMALL)

@@ -25,11 +25,15 @@ default: &locomotion
   log_interval: 5000
 
 # AntMaze and Adroit: the Lagrangian variant keeps the gap near a threshold instead of a fixed alpha.
-"*/antmaze/*": &lagrange
+"*/adroit/*": &lagrange
   lagrange: true
   min_q_weight: 5.0
   target_action_gap: 5.0
-"*/adroit/*": *lagrange
+# AntMaze also shapes the sparse rewards as the reference does: 4 * (r - 0.5), i.e. +2 at the goal, -2 elsewhere.
+"*/antmaze/*":
+  <<: *lagrange
+  reward_scaling: 4.0
+  reward_bias: -2.0
 "D4RL/pen/*": *lagrange
 "D4RL/door/*": *lagrange
 "D4RL/hammer/*": *lagrange

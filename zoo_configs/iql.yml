@@ -31,11 +31,12 @@ default: &locomotion
 "D4RL/hammer/*": *adroit
 "D4RL/relocate/*": *adroit
 
-# AntMaze (the paper also subtracts 1 from the sparse rewards, which reward_scaling cannot express).
+# AntMaze: the reference subtracts 1 from the sparse rewards (0 at the goal, -1 elsewhere).
 "*/antmaze/*":
   expectile: 0.9
   temperature: 10.0
   reward_scaling: null
+  reward_bias: -1.0
 
 profiles:
   # ~25 minutes of training with one torch thread on the shared 2-core machine: 31-38 updates/s measured on

@@ -16,10 +16,8 @@ Defaults are the paper's locomotion settings; ``reward_scaling="locomotion"`` ap
 from __future__ import annotations
 
 import math
-import warnings
 from typing import Any, ClassVar, Literal
 
-import numpy as np
 import torch
 from gymnasium import spaces
 from stable_baselines3.common.type_aliases import Schedule
@@ -37,7 +35,6 @@ from sb3_tap.common.mlp import (
 )
 from sb3_tap.common.policies import OfflinePolicy
 from sb3_tap.common.transition_algorithm import TransitionOfflineAlgorithm
-from sb3_tap.data import EpisodeData
 
 
 def expectile_loss(diff: torch.Tensor, expectile: float) -> torch.Tensor:
@@ -143,7 +140,9 @@ class IQL(TransitionOfflineAlgorithm):
     :param temperature: inverse temperature beta of the advantage weights ``exp(beta * A)``
     :param max_weight: advantage weights are clipped at this value
     :param reward_scaling: ``"locomotion"`` (``1000 / (max - min episode return)``), a constant factor, or None
-    :param kwargs: the remaining :class:`~sb3_tap.common.offline_algorithm.OfflineAlgorithm` arguments
+    :param kwargs: the remaining :class:`~sb3_tap.common.transition_algorithm.TransitionOfflineAlgorithm` arguments
+        (``reward_bias``: ``-1`` on AntMaze, as the reference) and those of
+        :class:`~sb3_tap.common.offline_algorithm.OfflineAlgorithm`
     """
 
     policy_aliases: ClassVar[dict[str, type[OfflinePolicy]]] = {"MlpPolicy": IQLPolicy}
@@ -169,8 +168,6 @@ class IQL(TransitionOfflineAlgorithm):
             raise ValueError(f"actor_lr_schedule must be 'cosine' or 'constant', got {actor_lr_schedule!r}")
         if not 0.0 < expectile < 1.0:
             raise ValueError(f"expectile must be in (0, 1), got {expectile}")
-        if not (reward_scaling is None or reward_scaling == "locomotion" or isinstance(reward_scaling, (int, float))):
-            raise ValueError(f"reward_scaling must be 'locomotion', a number or None, got {reward_scaling!r}")
         self.actor_learning_rate = actor_learning_rate
         self.actor_lr_schedule = actor_lr_schedule
         self.gamma = gamma
@@ -178,29 +175,13 @@ class IQL(TransitionOfflineAlgorithm):
         self.expectile = expectile
         self.temperature = temperature
         self.max_weight = max_weight
-        self.reward_scaling = reward_scaling
-        self.reward_scale: float = 1.0
-        super().__init__(policy, dataset, learning_rate=learning_rate, batch_size=batch_size, **kwargs)
+        super().__init__(
+            policy, dataset, learning_rate=learning_rate, batch_size=batch_size, reward_scaling=reward_scaling, **kwargs
+        )
 
     def _make_policy(self) -> IQLPolicy:
         kwargs = {"actor_learning_rate": self.actor_learning_rate, **self.policy_kwargs}
         return self.policy_class(self.observation_space, self.action_space, self.lr_schedule, **kwargs)
-
-    def _reward_scale(self, episodes: EpisodeData) -> float:
-        if self.reward_scaling is None:
-            scale = 1.0
-        elif self.reward_scaling == "locomotion":
-            returns = episodes.episode_returns()
-            spread = float(np.max(returns) - np.min(returns))
-            if spread <= 0.0:
-                warnings.warn("all episode returns are equal: locomotion reward scaling is undefined, rewards left unscaled")
-                scale = 1.0
-            else:
-                scale = 1000.0 / spread
-        else:
-            scale = float(self.reward_scaling)
-        self.reward_scale = scale
-        return scale
 
     def _learning_rates(self) -> tuple[float, float]:
         """Current (critic/value, actor) learning rates."""

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import warnings
+from typing import Any, Literal
+
 import numpy as np
 
 from sb3_tap.common.offline_algorithm import OfflineAlgorithm
@@ -18,15 +21,52 @@ class TransitionOfflineAlgorithm(OfflineAlgorithm):
 
     Batches hold ``observations`` and ``next_observations`` already normalised with the policy's statistics,
     ``actions`` rescaled to [-1, 1] (the policies squash their outputs and SB3's ``predict`` rescales them to the
-    bounds), ``rewards`` (after :meth:`_reward_scale`) and ``terminations`` (1 only on true terminations: a time-limit
-    truncation still bootstraps).
+    bounds), ``rewards`` (``scale * r + reward_bias``, see ``reward_scaling``) and ``terminations`` (1 only on true
+    terminations: a time-limit truncation still bootstraps).
+
+    :param args: the :class:`~sb3_tap.common.offline_algorithm.OfflineAlgorithm` arguments
+    :param reward_scaling: factor of the dataset rewards: ``"locomotion"`` (IQL's ``1000 / (max - min episode
+        return)``), a number, or None (1)
+    :param reward_bias: added to the scaled rewards (the references' AntMaze shaping: IQL ``r - 1``, CQL
+        ``4 * (r - 0.5)``, i.e. ``reward_scaling=4, reward_bias=-2``)
+    :param kwargs: the remaining :class:`~sb3_tap.common.offline_algorithm.OfflineAlgorithm` arguments
     """
 
     normalize_observations: bool = True
 
+    def __init__(
+        self,
+        *args: Any,
+        reward_scaling: Literal["locomotion"] | float | None = None,
+        reward_bias: float = 0.0,
+        **kwargs: Any,
+    ) -> None:
+        valid_scaling = reward_scaling is None or reward_scaling == "locomotion"
+        if not valid_scaling and (isinstance(reward_scaling, bool) or not isinstance(reward_scaling, int | float)):
+            raise ValueError(f"reward_scaling must be 'locomotion', a number or None, got {reward_scaling!r}")
+        if isinstance(reward_bias, bool) or not isinstance(reward_bias, int | float):
+            raise ValueError(f"reward_bias must be a number, got {reward_bias!r}")
+        self.reward_scaling = reward_scaling
+        self.reward_bias = float(reward_bias)
+        self.reward_scale: float = 1.0  # the factor in use, once the dataset is known
+        super().__init__(*args, **kwargs)
+
     def _reward_scale(self, episodes: EpisodeData) -> float:
-        """Factor applied to the dataset rewards (1 by default; IQL rescales locomotion rewards)."""
-        return 1.0
+        """The factor of the dataset rewards (``reward_scaling`` resolved on ``episodes``)."""
+        if self.reward_scaling is None:
+            scale = 1.0
+        elif self.reward_scaling == "locomotion":
+            returns = episodes.episode_returns()
+            spread = float(np.max(returns) - np.min(returns))
+            if spread <= 0.0:
+                warnings.warn("all episode returns are equal: locomotion reward scaling is undefined, rewards left unscaled")
+                scale = 1.0
+            else:
+                scale = 1000.0 / spread
+        else:
+            scale = float(self.reward_scaling)
+        self.reward_scale = scale
+        return scale
 
     def _make_sampler(self, episodes: EpisodeData) -> ArraySampler:
         transitions = Transitions.from_episodes(episodes)
@@ -41,7 +81,7 @@ class TransitionOfflineAlgorithm(OfflineAlgorithm):
         arrays = {
             "observations": (transitions.observations - mean) / std,
             "actions": self.policy.scale_action(transitions.actions),
-            "rewards": transitions.rewards * self._reward_scale(episodes),
+            "rewards": transitions.rewards * self._reward_scale(episodes) + self.reward_bias,
             "next_observations": (transitions.next_observations - mean) / std,
             "terminations": transitions.terminations,
         }
