@@ -99,7 +99,16 @@ def test_sweep_table_and_resume(
 
     # --report-only rebuilds the table without training; --dry-run lists the runs
     assert main(["sweep", str(sweep_file), "--report-only"]) == 0
-    capsys.readouterr()
+    assert "warning" not in capsys.readouterr().err  # nothing changed since the runs trained
+    # a finished run is never retrained, but a table that would mix settings says so
+    changed = {
+        "bc": {"seeds": [0, 1], "params": {**TINY_BASELINE_PARAMS, "batch_size": 8}},
+        "tap": {"params": TINY_TAP_PARAMS, "profile": "cpu"},
+    }
+    write_sweep(sweep_file, two_datasets, changed, seeds=[0], params={"eval_episodes": 2, "n_envs": 2})
+    assert main(["sweep", str(sweep_file), "--report-only"]) == 0
+    err = capsys.readouterr().err
+    assert err.count("warning: finished run bc on") == 4 and "other values of batch_size" in err
     assert main(["sweep", str(sweep_file), "--dry-run"]) == 0
     assert capsys.readouterr().out.count("done ") == 6
 

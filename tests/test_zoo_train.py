@@ -195,6 +195,12 @@ def test_resume_after_interruption(
     # a complete run is left alone
     assert main(["train", "--resume", str(run_dir), "--verbose", "0"]) == 0
     assert json.loads(run.result_file.read_text()) == result
+    if how == "run-dir":  # the same directory with another seed is another run
+        capsys.readouterr()
+        other_seed = train_args(tiny_dataset_id, tmp_path, "--run-dir", str(run_dir))
+        other_seed[other_seed.index("--seed") + 1] = "1"
+        assert main(other_seed) == 2
+        assert "holds the run of seed 0, not 1" in capsys.readouterr().err
 
 
 def test_interrupted_evaluation_is_redone_on_resume(

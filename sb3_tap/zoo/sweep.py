@@ -232,7 +232,6 @@ def check_sweep(sweep: Sweep, config_dir: str | None = None) -> None:
     :param config_dir: folder of the algorithms' YAML files
     :raises ZooError: naming the first bad run
     """
-    from sb3_tap.zoo.config import parse_params
     from sb3_tap.zoo.train import check_datasets
 
     checked: set[tuple[str, str, str | None, str]] = set()
@@ -243,12 +242,50 @@ def check_sweep(sweep: Sweep, config_dir: str | None = None) -> None:
         if key in checked:
             continue
         checked.add(key)
-        overrides = parse_params(flatten_params(run.params))
-        hyperparams, sources = resolve_hyperparams(run.algo, run.dataset.ids, run.profile, overrides, config_dir)
+        hyperparams, sources = resolve_run(run, config_dir)
         try:
             check_hyperparams(get_algo_class(run.algo), hyperparams, sources)
         except ZooError as error:
             raise ZooError(f"sweep run {run.title}: {error}") from error
+
+
+def resolve_run(run: SweepRun, config_dir: str | None = None) -> tuple[dict[str, Any], list[str]]:
+    """The hyper-parameters (and their sources) the sweep file and the YAML files now give one run.
+
+    :param run: a run of the sweep
+    :param config_dir: folder of the algorithms' YAML files
+    """
+    from sb3_tap.zoo.config import parse_params
+
+    overrides = parse_params(flatten_params(run.params))
+    return resolve_hyperparams(run.algo, run.dataset.ids, run.profile, overrides, config_dir)
+
+
+def warn_changed_runs(sweep: Sweep, config_dir: str | None = None) -> list[str]:
+    """Warn (on stderr) about finished runs whose saved config.yml differs from what the files now give them.
+
+    Their results stay in the table as they are (a sweep never retrains a finished run): the warning says which
+    settings a table mixing them would not share. Returns the warnings.
+
+    :param sweep: the parsed sweep
+    :param config_dir: folder of the algorithms' YAML files
+    """
+    from sb3_tap.zoo.train import changed_settings
+
+    warnings = []
+    for run in sweep.runs:
+        directory = RunDir(run.run_dir)
+        if not directory.is_complete() or not directory.config_file.is_file():
+            continue
+        changed = changed_settings(directory.config(), resolve_run(run, config_dir)[0])
+        if changed:
+            warnings.append(
+                f"warning: finished run {run.title} was trained with other values of {', '.join(changed)} than the "
+                f"files now give (its result is kept; delete {run.run_dir} to train it again)"
+            )
+    for line in warnings:
+        print(line, file=sys.stderr)
+    return warnings
 
 
 def collect_rows(sweep: Sweep) -> list[ResultRow]:
@@ -376,6 +413,7 @@ def run_sweep(
     sweep = load_sweep(path, log_folder)
     if not report_only:
         check_sweep(sweep, config_dir)
+    warn_changed_runs(sweep, config_dir)
     pending = [run for run in sweep.runs if not RunDir(run.run_dir).is_complete()]
     if dry_run or report_only:
         for run in sweep.runs:

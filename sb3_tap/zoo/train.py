@@ -112,6 +112,16 @@ def _plain(value: Any) -> Any:
     return value
 
 
+def changed_settings(saved: dict[str, Any], current: dict[str, Any]) -> list[str]:
+    """The keys whose values differ between a run's saved hyper-parameters and what the files now resolve to.
+
+    :param saved: the run's ``config.yml``
+    :param current: freshly resolved hyper-parameters
+    """
+    saved, current = _plain(saved), _plain(current)
+    return sorted(key for key in {*saved, *current} if saved.get(key) != current.get(key))
+
+
 def _overrides(options: TrainOptions) -> dict[str, Any]:
     overrides = parse_params(options.params)
     for key in ("n_timesteps", "eval_freq", "eval_episodes"):
@@ -142,6 +152,8 @@ def _plan_existing(run: RunDir, options: TrainOptions) -> _Plan:
         raise ZooError(f"{run.path} holds a {algo} run, not {canonical_algo(options.algo)}")
     if options.datasets and list(options.datasets) != datasets:
         raise ZooError(f"{run.path} holds a run on {datasets}, not {list(options.datasets)}")
+    if options.seed is not None and int(options.seed) != int(saved["seed"]):
+        raise ZooError(f"{run.path} holds the run of seed {saved['seed']}, not {options.seed}")
     plan = _Plan(run, algo, datasets, int(saved["seed"]), run.config(), [str(run.config_file)])
     if run.is_complete():
         plan.complete = True
@@ -163,16 +175,21 @@ def _plan_new(options: TrainOptions) -> _Plan:
 
 
 def _warn_if_config_changed(plan: _Plan, options: TrainOptions) -> None:
-    """On an automatic resume, say so when the files / options now resolve to other hyper-parameters."""
+    """For an existing run, say so when the files / options now resolve to other hyper-parameters than its own."""
     try:
         current, _ = resolve_hyperparams(plan.algo, plan.datasets, options.profile, _overrides(options), options.config_dir)
     except ZooError:
         current = None
-    if current is not None and _plain(current) != _plain(plan.hyperparams):
-        changed = sorted(key for key in {*current, *plan.hyperparams} if current.get(key) != plan.hyperparams.get(key))
+    changed = changed_settings(plan.hyperparams, current) if current is not None else []
+    if changed:
+        what = (
+            "is complete: its result (from its saved config.yml) is kept"
+            if plan.complete
+            else ("continues with its saved config.yml")
+        )
         print(
-            f"warning: {plan.run.path} continues with its saved config.yml; the options now give other values for "
-            f"{', '.join(changed)}",
+            f"warning: {plan.run.path} {what}; the options now give other values for {', '.join(changed)} "
+            "(a new --run-dir runs them)",
             file=sys.stderr,
         )
 
@@ -193,8 +210,7 @@ def plan_run(options: TrainOptions) -> _Plan:
         plan = _plan_existing(RunDir(Path(options.resume)).require_run(), options)
     elif options.run_dir and RunDir(Path(options.run_dir)).is_run():
         plan = _plan_existing(RunDir(Path(options.run_dir)), options)
-        if not plan.complete:
-            _warn_if_config_changed(plan, options)
+        _warn_if_config_changed(plan, options)
     else:
         plan = _plan_new(options)
     if not plan.complete:
