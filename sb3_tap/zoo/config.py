@@ -197,7 +197,12 @@ def _check_section_keys(sections: dict[str, Any], where: str, allowed: Sequence[
         )
 
 
-def _check_mapping(value: Any, where: str) -> dict[str, Any]:
+def check_mapping(value: Any, where: str) -> dict[str, Any]:
+    """``value`` as a mapping of hyper-parameters (None: empty), or a ZooError naming ``where``.
+
+    :param value: a YAML value
+    :param where: where it was read, for the message
+    """
     if value is None:
         return {}
     if not isinstance(value, dict):
@@ -217,7 +222,7 @@ def _profile_chain(profiles: dict[str, Any], name: str, path: Path) -> list[tupl
         if current in seen:
             raise ZooError(f"profile {current!r} of {path} extends itself ({' -> '.join([*seen, current])})")
         seen.append(current)
-        profile = _check_mapping(profiles[current], f"profile {current!r} of {path}")
+        profile = check_mapping(profiles[current], f"profile {current!r} of {path}")
         _check_section_keys(profile, f"profile {current!r} of {path}", allowed=(DEFAULT_KEY, EXTENDS_KEY))
         chain.insert(0, (current, profile))
         current = profile.get(EXTENDS_KEY)
@@ -242,16 +247,16 @@ def resolve_hyperparams(
     """
     algo = canonical_algo(algo)
     path = Path(config_dir or default_config_dir()) / f"{algo}.yml"
-    content = _check_mapping(load_yaml(path), str(path))
+    content = check_mapping(load_yaml(path), str(path))
     _check_section_keys(content, str(path), allowed=(DEFAULT_KEY, PROFILES_KEY))
     layers: list[tuple[str, dict[str, Any]]] = []
     for key in matching_sections(content, dataset_ids):
-        layers.append((f"{path.name}:{key}", _check_mapping(content[key], f"{path}: {key!r}")))
+        layers.append((f"{path.name}:{key}", check_mapping(content[key], f"{path}: {key!r}")))
     if profile:
-        profiles = _check_mapping(content.get(PROFILES_KEY), f"{path}: {PROFILES_KEY!r}")
+        profiles = check_mapping(content.get(PROFILES_KEY), f"{path}: {PROFILES_KEY!r}")
         for name, sections in _profile_chain(profiles, profile, path):
             for key in matching_sections(sections, dataset_ids):
-                layers.append((f"{path.name}:{PROFILES_KEY}.{name}.{key}", _check_mapping(sections[key], key)))
+                layers.append((f"{path.name}:{PROFILES_KEY}.{name}.{key}", check_mapping(sections[key], key)))
     if overrides:
         layers.append(("-params", overrides))
     merged = dict(ZOO_DEFAULTS)

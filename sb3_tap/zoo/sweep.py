@@ -36,7 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from sb3_tap.common.files import write_text_atomically
-from sb3_tap.zoo.config import check_hyperparams, deep_merge, load_yaml, resolve_hyperparams
+from sb3_tap.zoo.config import check_hyperparams, check_mapping, deep_merge, load_yaml, resolve_hyperparams
 from sb3_tap.zoo.errors import ZooError
 from sb3_tap.zoo.registry import canonical_algo, get_algo_class, suggestion
 from sb3_tap.zoo.runs import RunDir, dataset_slug
@@ -142,14 +142,6 @@ def _algo_specs(field: Any, where: str) -> dict[str, Any]:
     raise ZooError(f"algos of {where} must be a mapping or a list of algorithm names, got {field!r}")
 
 
-def _check_params(value: Any, where: str) -> dict[str, Any]:
-    if value is None:
-        return {}
-    if not isinstance(value, dict):
-        raise ZooError(f"{where} must be a mapping, got {value!r}")
-    return value
-
-
 def flatten_params(params: dict[str, Any], prefix: str = "") -> list[str]:
     """``-params`` items for a mapping of overrides (nested mappings become dotted keys, so they merge).
 
@@ -185,7 +177,7 @@ def load_sweep(path: str | Path, log_folder: str | None = None) -> Sweep:
     name = str(data.get("name", path.stem))
     folder = Path(log_folder or data.get("log_folder") or Path("logs") / "sweeps" / name)
     default_seeds = _seeds(data.get("seeds", [0]), str(path))
-    params = _check_params(data.get("params"), f"params of {path}")
+    params = check_mapping(data.get("params"), f"params of {path}")
     if not isinstance(data["datasets"], list):
         raise ZooError(f"datasets of {path} must be a list")
     datasets = [_dataset(entry, f"datasets of {path}") for entry in data["datasets"]]
@@ -211,7 +203,7 @@ def load_sweep(path: str | Path, log_folder: str | None = None) -> Sweep:
             raise ZooError(f"algos.{raw_name} of {path} must be a mapping (seeds, params, profile)")
         _unknown_keys(spec, ALGO_KEYS, f"algos.{raw_name} of {path}")
         sweep.algos.append(algo)
-        algo_params = deep_merge(params, _check_params(spec.get("params"), f"algos.{raw_name}.params of {path}"))
+        algo_params = deep_merge(params, check_mapping(spec.get("params"), f"algos.{raw_name}.params of {path}"))
         seeds = _seeds(spec["seeds"], f"algos.{raw_name}") if "seeds" in spec else default_seeds
         profile = spec.get("profile", data.get("profile"))
         for dataset_index, dataset in enumerate(datasets):
