@@ -219,9 +219,11 @@ class OfflineAlgorithm(BaseAlgorithm):
     def save(self, path: Any, exclude: Any = None, include: Any = None) -> None:
         """SB3's ``save``, with the random states training goes on from (minibatch draws, dropout and noise), so that
         ``load`` + ``learn(..., reset_num_timesteps=False)`` continues exactly where an uninterrupted run would be."""
-        self._saved_generator_state = self._generator.get_state() if self._generator is not None else None
-        self._saved_torch_rng_state = torch.get_rng_state()
-        self._saved_cuda_rng_states = torch.cuda.get_rng_state_all() if torch.cuda.is_initialized() else None
+        generator = self._generator
+        self._saved_generator_state: torch.Tensor | None = generator.get_state() if generator is not None else None
+        self._saved_torch_rng_state: torch.Tensor | None = torch.get_rng_state()
+        cuda = torch.cuda.is_initialized()
+        self._saved_cuda_rng_states: list[torch.Tensor] | None = torch.cuda.get_rng_state_all() if cuda else None
         try:
             super().save(path, exclude, include)
         finally:
@@ -282,11 +284,19 @@ class OfflineAlgorithm(BaseAlgorithm):
             self._generator = torch.Generator(device=self.device)
             saved = getattr(self, "_saved_generator_state", None)
             self._saved_generator_state = None
-            try:  # a loaded checkpoint goes on with the minibatches where the saved run was
-                self._generator.set_state(saved)
-            except (TypeError, RuntimeError):  # none saved, or saved on another kind of device: a fresh seed
+            if not self._resume_generator(saved):
                 self._generator.manual_seed(self.seed if self.seed is not None else int(torch.randint(2**31, ()).item()))
         return self._sampler
+
+    def _resume_generator(self, state: torch.Tensor | None) -> bool:
+        """Give the minibatch generator the state a checkpoint was saved with; False when there is none that fits."""
+        if state is None or self._generator is None:
+            return False
+        try:
+            self._generator.set_state(state)
+        except RuntimeError:  # saved on another kind of device: the minibatches start afresh from the seed
+            return False
+        return True
 
     def _next_batch(self) -> dict[str, torch.Tensor]:
         """The minibatch of the next update (subclasses with several training stages may switch data here)."""

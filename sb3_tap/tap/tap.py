@@ -317,8 +317,8 @@ class TAP(OfflineAlgorithm):
         rows = np.flatnonzero(due)
         if len(rows):
             plan = self.policy.plan(torch.as_tensor(batch[rows], device=self.device), deterministic)
-            actions = plan.trajectory[:, :, self.policy.obs_dim : self.policy.obs_dim + self.policy.action_dim]
-            self._plan_actions[rows] = actions.float().cpu().numpy()
+            planned = plan.trajectory[:, :, self.policy.obs_dim : self.policy.obs_dim + self.policy.action_dim]
+            self._plan_actions[rows] = planned.float().cpu().numpy()
             self._plan_steps[rows] = 0
             self._record_planning()
         action = self._plan_actions[np.arange(n_envs), self._plan_steps]
