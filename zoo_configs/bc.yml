@@ -16,7 +16,8 @@ default:
 
 profiles:
   # ~22 minutes of training with one torch thread on the shared 2-core machine: 193-236 updates/s measured on
-  # sb3tap/hopper/medium-v0 (load 3-4 on 2 cores).
+  # sb3tap/hopper/medium-v0 (load 3-4 on 2 cores). Measured in the cpu_hopper_halfcheetah sweep (one run per core,
+  # evaluation included): 10-16 minutes a run.
   cpu:
     default:
       n_timesteps: 250000

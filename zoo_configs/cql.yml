@@ -42,7 +42,8 @@ default: &locomotion
 profiles:
   # CQL is the slowest baseline (31 critic evaluations per state): 4.6 updates/s in float32, 8.6-12.7 with bfloat16
   # autocast, one torch thread on sb3tap/hopper/medium-v0 (load 3-4 on 2 cores): ~25 minutes. The BC warm start keeps
-  # its 4% share of the run.
+  # its 4% share of the run. Measured in the cpu_hopper_halfcheetah sweep (one run per core, evaluation included):
+  # 10-18 minutes a run.
   cpu:
     default:
       n_timesteps: 12000

@@ -40,7 +40,8 @@ default: &locomotion
 
 profiles:
   # ~25 minutes of training with one torch thread on the shared 2-core machine: 31-38 updates/s measured on
-  # sb3tap/hopper/medium-v0 (load 3-4 on 2 cores).
+  # sb3tap/hopper/medium-v0 (load 3-4 on 2 cores). Measured in the cpu_hopper_halfcheetah sweep (one run per core,
+  # evaluation included): 9-15 minutes a run.
   cpu:
     default:
       n_timesteps: 45000

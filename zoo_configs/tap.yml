@@ -81,7 +81,7 @@ profiles:
       n_timesteps: 5000
       prior_start: 0.6
       batch_size: 128
-      mixed_precision: true   # bf16 autocast: 1.6x faster training steps, bf16 weight copies for planning
+      mixed_precision: true   # bf16 autocast: 1.52x faster training (mixed_precision.md), bf16 weight copies for planning
       horizon: 15
       beam_width: 64
       expansion: 4

@@ -22,7 +22,8 @@ default:
 
 profiles:
   # ~25 minutes of training with one torch thread on the shared 2-core machine: 56-84 updates/s measured on
-  # sb3tap/hopper/medium-v0 (load 3-4 on 2 cores).
+  # sb3tap/hopper/medium-v0 (load 3-4 on 2 cores). Measured in the cpu_hopper_halfcheetah sweep (one run per core,
+  # evaluation included): 11-16 minutes a run.
   cpu:
     default:
       n_timesteps: 80000
