@@ -40,6 +40,16 @@ def replace_settings(
     return replace(settings, **{name: value for name, value in changes.items() if name in known})
 
 
+def is_integer(value: Any) -> bool:
+    """Whether ``value`` is an integer (Python or numpy), bools excluded."""
+    return isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_)
+
+
+def is_number(value: Any) -> bool:
+    """Whether ``value`` is a real number (Python or numpy), bools excluded."""
+    return isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool | np.bool_)
+
+
 def check_setting_types(
     settings: Any,
     integers: Sequence[str] = (),
@@ -59,16 +69,15 @@ def check_setting_types(
     :param optional: fields among the above that may also be None
     """
     kinds = (
-        (integers, (int, np.integer), "an integer"),
-        (numbers, (int, float, np.integer, np.floating), "a number"),
-        (flags, (bool, np.bool_), "True or False"),
+        (integers, is_integer, "an integer"),
+        (numbers, is_number, "a number"),
+        (flags, lambda value: isinstance(value, bool | np.bool_), "True or False"),
     )
-    for names, types, expected in kinds:
+    for names, check, expected in kinds:
         for name in names:
             value = getattr(settings, name)
             if value is None and name in optional:
                 continue
-            wrong_bool = isinstance(value, bool | np.bool_) and bool not in types
-            if wrong_bool or not isinstance(value, types):
+            if not check(value):
                 allowed = f"{expected} or None" if name in optional else expected
                 raise ValueError(f"{name} must be {allowed}, got {value!r} ({type(value).__name__})")

@@ -9,6 +9,7 @@ import numpy as np
 
 from sb3_tap.common.offline_algorithm import OfflineAlgorithm
 from sb3_tap.common.sampling import ArraySampler
+from sb3_tap.common.settings import is_number
 from sb3_tap.data import EpisodeData, Transitions
 
 # The model-free baselines' observation normalisation, (obs - mean) / (std + 1e-3), is TD3+BC's (Fujimoto & Gu 2021),
@@ -42,9 +43,9 @@ class TransitionOfflineAlgorithm(OfflineAlgorithm):
         **kwargs: Any,
     ) -> None:
         valid_scaling = reward_scaling is None or reward_scaling == "locomotion"
-        if not valid_scaling and (isinstance(reward_scaling, bool) or not isinstance(reward_scaling, int | float)):
+        if not valid_scaling and not is_number(reward_scaling):
             raise ValueError(f"reward_scaling must be 'locomotion', a number or None, got {reward_scaling!r}")
-        if isinstance(reward_bias, bool) or not isinstance(reward_bias, int | float):
+        if not is_number(reward_bias):
             raise ValueError(f"reward_bias must be a number, got {reward_bias!r}")
         self.reward_scaling = reward_scaling
         self.reward_bias = float(reward_bias)

@@ -23,24 +23,24 @@ from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from sb3_tap.common.offline_algorithm import DatasetLike, OfflineAlgorithm
 from sb3_tap.common.policies import OfflinePolicy
 from sb3_tap.common.sampling import ArraySampler
-from sb3_tap.common.settings import replace_settings
+from sb3_tap.common.settings import is_integer, is_number, replace_settings
 from sb3_tap.data import EpisodeData, TrajectoryWindows, token_slices
 from sb3_tap.tap.planning import PlannerConfig
 from sb3_tap.tap.policies import TAPPolicy
 
 
 def _check_replan_every(replan_every: int, horizon: int) -> None:
-    if isinstance(replan_every, bool) or not isinstance(replan_every, int | np.integer) or not 1 <= replan_every <= horizon:
+    if not is_integer(replan_every) or not 1 <= replan_every <= horizon:
         raise ValueError(f"replan_every must be an integer in [1, horizon={horizon}], got {replan_every!r}")
 
 
 def _check_prior_start(prior_start: float | int) -> None:
     """A fraction in (0, 1) of the first ``learn``, or an update number >= 1 (an int: 1 and 1.0 differ)."""
-    if isinstance(prior_start, bool) or not isinstance(prior_start, int | float | np.integer | np.floating):
+    if not is_number(prior_start):
         raise ValueError(f"prior_start must be a fraction in (0, 1) or an update number >= 1, got {prior_start!r}")
     if isinstance(prior_start, float | np.floating) and not 0.0 < prior_start < 1.0:
         raise ValueError(f"prior_start as a fraction of the first learn must be in (0, 1), got {prior_start}")
-    if isinstance(prior_start, int | np.integer) and prior_start < 1:
+    if is_integer(prior_start) and prior_start < 1:
         raise ValueError(f"prior_start as an update number must be >= 1 (the VQ-VAE trains first), got {prior_start}")
 
 

@@ -46,6 +46,7 @@ from typing import Any
 
 import yaml
 
+from sb3_tap.common.settings import is_integer, is_number
 from sb3_tap.zoo.errors import ZooError
 from sb3_tap.zoo.registry import canonical_algo, suggestion
 
@@ -331,22 +332,14 @@ def check_hyperparams(algo_cls: type, hyperparams: dict[str, Any], sources: Sequ
         _check_value_type(f"policy_kwargs.{key}", value, parameter.default, where, parameter.annotation)
 
 
-def _is_integer(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool)
-
-
 # Zoo keys: (check, what is expected); None is allowed for the optional ones.
 _ZOO_VALUE_CHECKS: dict[str, tuple[Any, str, bool]] = {
-    "n_timesteps": (lambda v: _is_integer(v) and v >= 1, "an integer >= 1", False),
-    "eval_freq": (lambda v: _is_integer(v) and v >= 0, "an integer >= 0 (0: only at the end)", True),
-    "eval_episodes": (lambda v: _is_integer(v) and v >= 0, "an integer >= 0", True),
-    "n_envs": (lambda v: _is_integer(v) and v >= 1, "an integer >= 1", False),
-    "checkpoint_freq": (lambda v: _is_integer(v) and v >= 0, "an integer >= 0 (0: none)", True),
-    "log_interval": (lambda v: _is_integer(v) and v >= 0, "an integer >= 0", True),
+    "n_timesteps": (lambda v: is_integer(v) and v >= 1, "an integer >= 1", False),
+    "eval_freq": (lambda v: is_integer(v) and v >= 0, "an integer >= 0 (0: only at the end)", True),
+    "eval_episodes": (lambda v: is_integer(v) and v >= 0, "an integer >= 0", True),
+    "n_envs": (lambda v: is_integer(v) and v >= 1, "an integer >= 1", False),
+    "checkpoint_freq": (lambda v: is_integer(v) and v >= 0, "an integer >= 0 (0: none)", True),
+    "log_interval": (lambda v: is_integer(v) and v >= 0, "an integer >= 0", True),
     "eval_deterministic": (lambda v: isinstance(v, bool), "true or false", False),
     "policy": (lambda v: isinstance(v, str), "a policy alias such as MlpPolicy", False),
 }
@@ -388,11 +381,11 @@ def _check_value_type(key: str, value: Any, default: Any, where: str, annotation
     if isinstance(default, bool):
         ok, expected = isinstance(value, bool), "true or false"
     elif isinstance(default, int):
-        ok, expected = _is_integer(value), "an integer"
+        ok, expected = is_integer(value), "an integer"
     elif isinstance(default, float):
         schedulable = key == "learning_rate"  # SB3 takes a schedule there (see constructor_kwargs)
         schedule = schedulable and isinstance(value, str) and value.startswith("lin_")
-        ok, expected = _is_number(value) or schedule, "a number" + (" or lin_<number>" if schedulable else "")
+        ok, expected = is_number(value) or schedule, "a number" + (" or lin_<number>" if schedulable else "")
     elif isinstance(default, str):
         ok, expected = isinstance(value, str), "a string"
     else:

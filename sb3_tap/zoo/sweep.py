@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from sb3_tap.common.files import write_text_atomically
+from sb3_tap.common.settings import is_integer
 from sb3_tap.zoo.config import check_hyperparams, check_mapping, deep_merge, load_yaml, resolve_hyperparams
 from sb3_tap.zoo.errors import ZooError
 from sb3_tap.zoo.registry import canonical_algo, get_algo_class, suggestion
@@ -99,7 +100,7 @@ def _unknown_keys(data: dict[str, Any], allowed: set[str], where: str) -> None:
 
 def _seeds(value: Any, where: str) -> list[int]:
     seeds = value if isinstance(value, list) else [value]
-    if not seeds or not all(isinstance(seed, int) and not isinstance(seed, bool) for seed in seeds):
+    if not seeds or not all(is_integer(seed) for seed in seeds):
         raise ZooError(f"seeds of {where} must be an integer or a list of integers, got {value!r}")
     return seeds
 
