@@ -3,11 +3,12 @@
 Every candidate is a sequence of codes z_1..z_n; the decoder turns it (with the current state) into n * L steps and
 the objective (Eq. 4) scores it:
 
-    g = sum_i gamma^i r_i + gamma^(nL) V_(nL-1) + alpha * ln(clip(p(z_1..z_n | s), 0, beta^n))
+    g = sum_i gamma^i r_i + gamma^(nL) V_(nL-1) + alpha * min(ln p(z_1..z_n | s), threshold_n)
 
-with r and V de-normalised. V_t excludes r_t (the data layer's convention), so the bootstrap of a trajectory of m
-decoded steps is gamma^m V_(m-1) and every planned reward is counted exactly once. Steps the decoder flags as past the
-episode end (flag probability >= 0.5, and every step after one) contribute no reward and no bootstrap.
+with r and V de-normalised and the threshold chosen by ``ood_threshold`` (:data:`OOD_THRESHOLDS`). V_t excludes r_t
+(the data layer's convention), so the bootstrap of a trajectory of m decoded steps is gamma^m V_(m-1) and every planned
+reward is counted exactly once. Steps the decoder flags as past the episode end (flag probability >= 0.5, and every
+step after one) contribute no reward and no bootstrap.
 
 The prior and the decoder are causal, so extending a candidate never changes what was decoded before: with
 ``use_cache`` both keep key/value caches across beam steps (reordered when beams are re-selected) and only the new code
@@ -32,6 +33,17 @@ from sb3_tap.tap.vqvae import TrajectoryVQVAE
 
 PLANNERS = ("beam", "prior", "uniform")
 
+#: Where the OOD penalty ``alpha * min(ln p(z_1..z_n | s), threshold_n)`` starts to act, after n of the H / L codes:
+#:
+#: - ``"cumulative"``: ``n * ln(beta)``, the paper's ``p < beta^n`` read at every beam step (this package's rule before
+#:   the option existed). A prior whose typical code has p < beta pushes the early steps towards its most likely codes.
+#: - ``"horizon"``: ``(H / L) * ln(beta)`` at every step, the reference implementation's rule (-15 for H = 15, L = 3,
+#:   beta = 0.05): nearly inactive in the first steps, so early ranking is by predicted return alone.
+#: - ``"entropy"``: ``sum_i -H_i + n * ln(beta)``, with H_i the entropy of the prior distribution the candidate's i-th
+#:   code was drawn from: the penalty acts on codes more than a factor beta less likely than a typical draw of the
+#:   prior, whatever the prior's own spread (a peaked prior gets a strict threshold, a flat one a loose one).
+OOD_THRESHOLDS = ("cumulative", "horizon", "entropy")
+
 
 @dataclass
 class PlannerConfig:
@@ -48,6 +60,13 @@ class PlannerConfig:
     :param n_samples: sequences drawn by the direct-sampling planners
     :param without_replacement: sample distinct codes (Gumbel top-k) at the first step and within each expansion
     :param use_cache: incremental decoding with key/value caches (False re-runs full prefixes; same plans)
+    :param ood_threshold: where the OOD penalty starts, one of :data:`OOD_THRESHOLDS`
+    :param float32_objective: under bfloat16 planning, compute the prior's output layer and log-softmax and the
+        decoder's reward / value / flag columns in float32 (bf16 rounds a logit of ~10 by ~0.03 nats, which alpha = 500
+        turns into ~15 objective units); False keeps those layers in bfloat16 (the behaviour before the option)
+    :param stream_per_decision: deterministic planning draws from a stream derived from (``planning_seed``, env,
+        decision number within the episode), so it is reproducible without repeating the same quantiles of the prior at
+        every step; False reuses ``planning_seed`` for every decision and env (the behaviour before the option)
     """
 
     horizon: int = 15
@@ -60,6 +79,9 @@ class PlannerConfig:
     n_samples: int = 2048
     without_replacement: bool = False
     use_cache: bool = True
+    ood_threshold: str = "cumulative"
+    float32_objective: bool = False
+    stream_per_decision: bool = False
 
     def validate(self, latent_step: int, n_codes: int, sequence_length: int) -> None:
         """Raise a ValueError naming expected and given for settings the model cannot plan with."""
@@ -67,7 +89,7 @@ class PlannerConfig:
             self,
             integers=("horizon", "beam_width", "expansion", "n_samples"),
             numbers=("discount", "ood_weight", "prob_threshold"),
-            flags=("without_replacement", "use_cache"),
+            flags=("without_replacement", "use_cache", "float32_objective", "stream_per_decision"),
         )
         if not 0.0 < self.discount <= 1.0:
             raise ValueError(f"discount must be in (0, 1], got {self.discount}")
@@ -75,6 +97,8 @@ class PlannerConfig:
             raise ValueError(f"ood_weight (alpha) must be >= 0 (it weighs a penalty), got {self.ood_weight}")
         if self.planner not in PLANNERS:
             raise ValueError(f"planner must be one of {PLANNERS}, got {self.planner!r}")
+        if self.ood_threshold not in OOD_THRESHOLDS:
+            raise ValueError(f"ood_threshold must be one of {OOD_THRESHOLDS}, got {self.ood_threshold!r}")
         if self.horizon < latent_step or self.horizon % latent_step != 0:
             raise ValueError(f"horizon must be a positive multiple of latent_step={latent_step}, got {self.horizon}")
         if self.horizon > sequence_length:
@@ -169,6 +193,10 @@ class LatentPlanner:
         columns = [self.reward_col, self.value_col, self.flag_col]
         self._objective_weight = vqvae.head.weight[columns]
         self._objective_bias = vqvae.head.bias[columns]
+        self._prior_head = prior.head.weight
+        if config.float32_objective:  # float32 copies of the layers whose outputs the objective adds up (see the config)
+            self._objective_weight, self._objective_bias = self._objective_weight.float(), self._objective_bias.float()
+            self._prior_head = self._prior_head.float()
         self._objective_mean, self._objective_std = token_mean[columns[:2]], token_std[columns[:2]]
 
     # -- model calls, cached or not ------------------------------------------------------------------------------------
@@ -176,10 +204,14 @@ class LatentPlanner:
     def _prior_log_probs(self, observation: torch.Tensor, sequences: torch.Tensor, cache: KVCache | None) -> torch.Tensor:
         """log p(next code | sequence, s) for every row; the cache (when used) already holds all but the last code."""
         if cache is None:
-            logits = self.prior.logits(observation, sequences)[:, -1]
+            features = self.prior.features(observation, sequences)[:, -1]
         else:
             new = sequences[:, -1:] if sequences.shape[1] else None
-            logits = self.prior.logits(observation, new, cache)[:, -1]
+            features = self.prior.features(observation, new, cache)[:, -1]
+        if self.config.float32_objective:
+            logits = F.linear(features.float(), self._prior_head)
+        else:
+            logits = self.prior.head(features)
         return F.log_softmax(logits.float(), dim=-1)
 
     def _mixing(self, observation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -212,7 +244,7 @@ class LatentPlanner:
 
     def _objective_columns(self, features: torch.Tensor) -> torch.Tensor:
         """De-normalised reward, value and flag probability (rows, L, 3) from decoder features."""
-        out = F.linear(features, self._objective_weight, self._objective_bias).float()
+        out = F.linear(features.to(self._objective_weight.dtype), self._objective_weight, self._objective_bias).float()
         return torch.cat([out[..., :2] * self._objective_std + self._objective_mean, torch.sigmoid(out[..., 2:])], dim=-1)
 
     def _steps(self, features: torch.Tensor, observation: torch.Tensor) -> torch.Tensor:
@@ -253,7 +285,7 @@ class LatentPlanner:
         rows_env = env_index  # env of every row of the prior's batch
         sequences = torch.zeros(n_envs, 0, dtype=torch.long, device=device)  # prior rows' code sequences
         row_log_prob = torch.zeros(n_envs, device=device)
-        row_ret = row_alive = None
+        row_ret = row_alive = row_typical = None
         # per step: the candidates' decoder features, their parent rows and the candidates kept as next rows
         features: list[torch.Tensor] = []
         parents: list[torch.Tensor] = []
@@ -270,6 +302,7 @@ class LatentPlanner:
             parent = torch.arange(rows, device=device).repeat_interleave(count)
             cand_seq = torch.cat([sequences[parent], codes.reshape(-1, 1)], dim=1)
             cand_log_prob = (row_log_prob[:, None] + log_probs.gather(1, codes)).reshape(-1)
+            cand_typical = self._typical_log_prob(log_probs, parent, row_typical)
             cand_env = rows_env[parent]
             branched = decoder_cache is not None and t > 0 and count > 1
             if branched:
@@ -287,7 +320,8 @@ class LatentPlanner:
                 self._objective_columns(step_features), t, step_discounts, parent, row_ret, row_alive
             )
             predicted = cand_ret + discount ** ((t + 1) * latent_step) * value * cand_alive
-            objective = predicted + config.ood_weight * cand_log_prob.clamp(max=(t + 1) * log_beta)
+            threshold = self._ood_threshold(t, n_codes, log_beta, cand_typical)
+            objective = predicted + config.ood_weight * cand_log_prob.clamp(max=threshold)
             if t == n_codes - 1:
                 break
             # keep the top `beam` candidates of every env (candidates are grouped by env, equally many per env)
@@ -304,6 +338,7 @@ class LatentPlanner:
                 decoder_cache.reorder(selected)
             sequences, row_log_prob, rows_env = cand_seq[selected], cand_log_prob[selected], cand_env[selected]
             row_ret, row_alive = cand_ret[selected], cand_alive[selected]
+            row_typical = cand_typical[selected] if cand_typical is not None else None
         best = objective.view(n_envs, -1).argmax(1) + env_index * (len(objective) // n_envs)
         # follow the best candidates' parents back to the first step
         chain, candidate = [], best
@@ -313,6 +348,31 @@ class LatentPlanner:
                 candidate = kept[t - 1][parents[t][candidate]]
         trajectory = self._steps(torch.cat(chain[::-1], dim=1), observation)
         return Plan(trajectory, cand_seq[best], objective[best], predicted[best], cand_log_prob[best])
+
+    def _typical_log_prob(
+        self, log_probs: torch.Tensor, parent: torch.Tensor, typical: torch.Tensor | None
+    ) -> torch.Tensor | None:
+        """For the ``"entropy"`` threshold: the candidates' sums of -H over the prior distributions of their codes.
+
+        :param log_probs: the rows' next-code log-probabilities (rows, K)
+        :param parent: every candidate's row
+        :param typical: the rows' sums so far (None at the first step)
+        """
+        if self.config.ood_threshold != "entropy":
+            return None
+        # clamp: a code of probability 0 (log -inf) adds 0 * (large negative) = 0, not nan
+        negative_entropy = (log_probs.exp() * log_probs.clamp(min=-1e4)).sum(-1)
+        return negative_entropy[parent] if typical is None else typical[parent] + negative_entropy[parent]
+
+    def _ood_threshold(self, t: int, n_codes: int, log_beta: float, typical: torch.Tensor | None) -> torch.Tensor | float:
+        """The penalty's threshold after code t (0-based) of n_codes, per :data:`OOD_THRESHOLDS`."""
+        rule = self.config.ood_threshold
+        if rule == "horizon":
+            return n_codes * log_beta
+        if rule == "entropy":
+            assert typical is not None
+            return typical + (t + 1) * log_beta
+        return (t + 1) * log_beta
 
     def _accumulate(
         self,

@@ -19,6 +19,12 @@ from sb3_tap.tap.prior import LatentPrior
 from sb3_tap.tap.vqvae import TrajectoryVQVAE
 
 
+def decision_seed(planning_seed: int, env: int, decision: int) -> int:
+    """A 64-bit seed mixed from (planning seed, env, decision number): nearby triples give unrelated streams."""
+    entropy = [int(planning_seed) % 2**64, env, decision]
+    return int(np.random.SeedSequence(entropy).generate_state(1, np.uint64)[0])
+
+
 class TAPPolicy(OfflinePolicy):
     """Networks of the Trajectory Autoencoding Planner; ``predict`` plans in the latent space.
 
@@ -113,6 +119,7 @@ class TAPPolicy(OfflinePolicy):
         self.optimizer = configure_adamw(self.vqvae, lr_schedule(1), weight_decay, betas)
         self.prior_optimizer = configure_adamw(self.prior, lr_schedule(1), weight_decay, betas)
         self._random_generators: torch.Generator | None = None
+        self._decisions = np.zeros(0, dtype=np.int64)  # decisions made so far in each env's episode (stream_per_decision)
         self._bf16_modules: tuple[TrajectoryVQVAE, LatentPrior] | None = None
         self.last_plan: Plan | None = None
         self.last_planning_time = 0.0
@@ -171,9 +178,28 @@ class TAPPolicy(OfflinePolicy):
         self._bf16_modules = None
         return super().load_state_dict(*args, **kwargs)
 
-    def _generators(self, n: int, deterministic: bool) -> list[torch.Generator]:
-        """One generator per observation; under ``deterministic`` all start from ``planning_seed``."""
-        if deterministic:
+    def start_episodes(self, envs: np.ndarray) -> None:
+        """Restart the deterministic planning streams of these envs (their episodes start: decision numbers from 0)."""
+        envs = np.asarray(envs, dtype=np.int64).reshape(-1)
+        self._decisions[envs[envs < len(self._decisions)]] = 0
+
+    def _generators(self, n: int, deterministic: bool, envs: np.ndarray | None = None) -> list[torch.Generator]:
+        """One generator per observation.
+
+        Under ``deterministic`` with ``stream_per_decision``, observation j (env ``envs[j]``, default j) draws from a
+        stream seeded by (``planning_seed``, env, decision number in the env's episode); without it every observation
+        starts from ``planning_seed``.
+        """
+        if deterministic and self.planner_config.stream_per_decision:
+            envs = np.arange(n) if envs is None else np.asarray(envs, dtype=np.int64).reshape(-1)
+            if len(envs) != n:
+                raise ValueError(f"expected one env index per observation ({n}), got {len(envs)}")
+            if len(envs) and envs.max() >= len(self._decisions):
+                self._decisions = np.concatenate([self._decisions, np.zeros(envs.max() + 1 - len(self._decisions), np.int64)])
+            numbers = self._decisions[envs].copy()
+            self._decisions[envs] += 1
+            seeds = [decision_seed(self.planning_seed, int(env), int(k)) for env, k in zip(envs, numbers, strict=True)]
+        elif deterministic:
             seeds = [self.planning_seed] * n
         else:
             if self._random_generators is None:
@@ -182,16 +208,30 @@ class TAPPolicy(OfflinePolicy):
             seeds = torch.randint(2**62, (n,), generator=self._random_generators).tolist()
         return [torch.Generator(device=self.device).manual_seed(int(seed)) for seed in seeds]
 
-    def plan(self, observation: torch.Tensor, deterministic: bool = True) -> Plan:
-        """Plan for raw observations (N, S); returns the best plan of each (de-normalised)."""
+    def plan(self, observation: torch.Tensor, deterministic: bool = True, envs: np.ndarray | None = None) -> Plan:
+        """Plan for raw observations (N, S); returns the best plan of each (de-normalised).
+
+        :param envs: the env of every observation (default: observation j is env j), for the per-decision streams
+        """
         if self.training or self.vqvae.training or self.prior.training:
             self.set_training_mode(False)  # walks every module: ~1 ms, worth skipping when already in eval mode
         start = time.perf_counter()
         normalized = self.normalize_observation(observation.float())
         with torch.inference_mode():
-            plan = self.make_planner().plan(normalized, self._generators(len(observation), deterministic))
+            plan = self.make_planner().plan(normalized, self._generators(len(observation), deterministic, envs))
         self.last_plan, self.last_planning_time = plan, time.perf_counter() - start
         return plan
+
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        if episode_start is not None:
+            self.start_episodes(np.flatnonzero(np.asarray(episode_start, dtype=bool).reshape(-1)))
+        return super().predict(observation, state, episode_start, deterministic)
 
     def _predict(self, observation: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
         plan = self.plan(observation, deterministic)

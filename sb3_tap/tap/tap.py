@@ -76,6 +76,13 @@ class TAP(OfflineAlgorithm):
     :param n_samples: sequences of the direct-sampling planners
     :param without_replacement: sample distinct codes
     :param use_cache: key/value caches during planning
+    :param ood_threshold: where the OOD penalty starts: "cumulative" (n ln beta after n codes), "horizon" (the reference
+        implementation's (H / L) ln beta at every step) or "entropy" (relative to a typical draw of the prior); see
+        :data:`sb3_tap.tap.planning.OOD_THRESHOLDS`
+    :param float32_objective: under ``mixed_precision``, compute the prior's logits and the objective's columns in
+        float32
+    :param stream_per_decision: deterministic planning derives its random stream from (``planning_seed``, env, decision)
+        instead of reusing ``planning_seed`` at every decision
     :param replan_every: execute this many actions of a plan before planning again (1: replan every step)
     :param planning_seed: seed of the planner under ``deterministic=True``
     :param kwargs: the remaining :class:`~sb3_tap.common.offline_algorithm.OfflineAlgorithm` arguments
@@ -114,6 +121,9 @@ class TAP(OfflineAlgorithm):
         n_samples: int = 2048,
         without_replacement: bool = False,
         use_cache: bool = True,
+        ood_threshold: str = "cumulative",
+        float32_objective: bool = False,
+        stream_per_decision: bool = False,
         replan_every: int = 1,
         planning_seed: int = 0,
         **kwargs: Any,
@@ -124,16 +134,19 @@ class TAP(OfflineAlgorithm):
         self.prior_start = prior_start
         self.action_weight, self.commitment_weight, self.max_grad_norm = action_weight, commitment_weight, max_grad_norm
         self.planner_config = PlannerConfig(
-            horizon,
-            beam_width,
-            expansion,
-            discount,
-            ood_weight,
-            prob_threshold,
-            planner,
-            n_samples,
-            without_replacement,
-            use_cache,
+            horizon=horizon,
+            beam_width=beam_width,
+            expansion=expansion,
+            discount=discount,
+            ood_weight=ood_weight,
+            prob_threshold=prob_threshold,
+            planner=planner,
+            n_samples=n_samples,
+            without_replacement=without_replacement,
+            use_cache=use_cache,
+            ood_threshold=ood_threshold,
+            float32_objective=float32_objective,
+            stream_per_decision=stream_per_decision,
         )
         self.replan_every, self.planning_seed = replan_every, planning_seed
         self.prior_start_update: int | None = None
@@ -314,9 +327,10 @@ class TAP(OfflineAlgorithm):
             if len(starts) != n_envs:
                 raise ValueError(f"expected one episode_start flag per observation ({n_envs}), got {len(starts)}")
             due |= starts
+            self.policy.start_episodes(np.flatnonzero(starts))
         rows = np.flatnonzero(due)
         if len(rows):
-            plan = self.policy.plan(torch.as_tensor(batch[rows], device=self.device), deterministic)
+            plan = self.policy.plan(torch.as_tensor(batch[rows], device=self.device), deterministic, envs=rows)
             planned = plan.trajectory[:, :, self.policy.obs_dim : self.policy.obs_dim + self.policy.action_dim]
             self._plan_actions[rows] = planned.float().cpu().numpy()
             self._plan_steps[rows] = 0
