@@ -139,6 +139,9 @@ def test_sampling_follows_the_distribution() -> None:
         (dict(beam_width=8, expansion=4, without_replacement=True), "beam_width \\* expansion <= n_codes=16"),
         (dict(planner="greedy"), "planner must be one of"),
         (dict(prob_threshold=0.0), "prob_threshold"),
+        (dict(ood_threshold="typical"), "ood_threshold must be one of"),
+        (dict(float32_objective=1), "float32_objective must be True or False"),
+        (dict(stream_per_decision="yes"), "stream_per_decision must be True or False"),
     ],
 )
 def test_bad_planner_settings_are_rejected(settings: dict, message: str) -> None:
@@ -164,3 +167,79 @@ def test_bad_observations_raise_clear_errors(observation, message: str) -> None:
     policy = make_policy()
     with pytest.raises(ValueError, match=message):
         policy.predict(observation, deterministic=True)
+
+
+def _prior_log_probs(policy: TAPPolicy, observations: torch.Tensor, codes: torch.Tensor) -> torch.Tensor:
+    """Full-forward float32 log p(. | z_<i, s) of every position of ``codes`` (N, n, K)."""
+    with torch.no_grad():
+        return torch.log_softmax(policy.prior.logits(policy.normalize_observation(observations), codes[:, :-1]), -1)
+
+
+@pytest.mark.parametrize("rule", ["cumulative", "horizon", "entropy"])
+def test_ood_threshold_rules_give_the_objective_of_their_definition(rule: str) -> None:
+    policy = make_policy(ood_weight=7.0, prob_threshold=0.3, ood_threshold=rule)
+    observations = torch.randn(3, OBS_DIM)
+    plan = policy.plan(observations, deterministic=True)
+    n_codes, log_beta = 3, math.log(0.3)
+    log_probs = _prior_log_probs(policy, observations, plan.codes)
+    if rule == "entropy":  # a typical draw of the prior along the chosen codes, less a factor beta per code
+        threshold = (log_probs.exp() * log_probs).sum(-1).sum(-1) + n_codes * log_beta
+    else:  # after the last code both rules are n ln(beta)
+        threshold = torch.full((3,), n_codes * log_beta)
+    penalty = 7.0 * torch.minimum(plan.log_prob, threshold)
+    torch.testing.assert_close(plan.objective, plan.predicted_return + penalty, atol=1e-3, rtol=1e-5)
+
+
+def test_threshold_rule_changes_which_beams_survive_the_early_steps() -> None:
+    """On a flat prior (typical codes below beta), "cumulative" penalises the first codes and "horizon" does not."""
+    observations = torch.randn(6, OBS_DIM)
+    chosen = {}
+    for rule in ("cumulative", "horizon"):
+        policy = make_policy(ood_weight=1e3, prob_threshold=0.1, ood_threshold=rule)
+        with torch.no_grad():
+            policy.prior.head.weight.div_(30)  # undo make_policy's sharpening: p(z) ~ 1/16 < beta
+        plan = policy.plan(observations, deterministic=True)
+        chosen[rule] = plan.codes
+        assert (plan.log_prob < 3 * math.log(0.1)).all()  # the final objective is penalised under both rules
+    assert not torch.equal(chosen["cumulative"], chosen["horizon"])
+
+
+def test_float32_objective_gives_float32_log_probs_under_bf16_planning() -> None:
+    observations = torch.randn(8, OBS_DIM)
+    errors = {}
+    for float32_objective in (False, True):
+        policy = make_policy(float32_objective=float32_objective)
+        policy.mixed_precision = True
+        plan = policy.plan(observations, deterministic=True)
+        exact = _prior_log_probs(policy, observations, plan.codes).gather(-1, plan.codes[..., None]).sum((1, 2))
+        errors[float32_objective] = (plan.log_prob - exact).abs().max().item()
+    assert errors[True] < 1e-4 < errors[False]
+
+
+def test_stream_per_decision_is_reproducible_but_not_frozen() -> None:
+    policy = make_policy(stream_per_decision=True)
+    obs = torch.randn(1, OBS_DIM)
+    starts = np.ones(1, dtype=bool)
+
+    def episode(n: int) -> list[tuple[int, ...]]:
+        policy.start_episodes(np.arange(4))
+        return [tuple(policy.plan(obs, deterministic=True).codes[0].tolist()) for _ in range(n)]
+
+    first = episode(6)
+    assert episode(6) == first  # reproducible: each episode restarts the streams
+    assert len(set(first)) > 1  # not frozen: the same observation gets fresh draws at every decision
+    # predict's episode_start restarts them too
+    policy.predict(obs.numpy(), episode_start=starts, deterministic=True)
+    assert tuple(policy.last_plan.codes[0].tolist()) == first[0]
+    # the env of a row picks its stream: env 1's first decision differs from env 0's, and batching does not matter
+    policy.start_episodes(np.arange(4))
+    pair = policy.plan(obs.repeat(2, 1), deterministic=True).codes
+    policy.start_episodes(np.arange(4))
+    alone = policy.plan(obs, deterministic=True, envs=np.array([1])).codes
+    assert torch.equal(pair[1], alone[0]) and not torch.equal(pair[0], pair[1])
+
+
+def test_frozen_stream_repeats_the_same_draws_at_every_decision() -> None:
+    policy = make_policy(stream_per_decision=False)
+    obs = torch.randn(1, OBS_DIM)
+    assert len({tuple(policy.plan(obs, deterministic=True).codes[0].tolist()) for _ in range(4)}) == 1

@@ -61,9 +61,11 @@ class PlannerConfig:
     :param without_replacement: sample distinct codes (Gumbel top-k) at the first step and within each expansion
     :param use_cache: incremental decoding with key/value caches (False re-runs full prefixes; same plans)
     :param ood_threshold: where the OOD penalty starts, one of :data:`OOD_THRESHOLDS`
-    :param float32_objective: under bfloat16 planning, compute the prior's output layer and log-softmax and the
-        decoder's reward / value / flag columns in float32 (bf16 rounds a logit of ~10 by ~0.03 nats, which alpha = 500
-        turns into ~15 objective units); False keeps those layers in bfloat16 (the behaviour before the option)
+    :param float32_objective: under bfloat16 planning (``mixed_precision``), run the prior in float32 and compute the
+        decoder's reward / value / flag columns in float32: the penalty multiplies log-probabilities by alpha (500), so
+        bf16's ~0.02 nats of error per code (measured on the test model, most of it from the transformer, not the head)
+        would be ~10 objective units, the size of return differences between candidates. The decoder, most of the
+        cost, stays in bfloat16. False: everything in bfloat16 (the behaviour before the option)
     :param stream_per_decision: deterministic planning draws from a stream derived from (``planning_seed``, env,
         decision number within the episode), so it is reproducible without repeating the same quantiles of the prior at
         every step; False reuses ``planning_seed`` for every decision and env (the behaviour before the option)
@@ -193,10 +195,8 @@ class LatentPlanner:
         columns = [self.reward_col, self.value_col, self.flag_col]
         self._objective_weight = vqvae.head.weight[columns]
         self._objective_bias = vqvae.head.bias[columns]
-        self._prior_head = prior.head.weight
-        if config.float32_objective:  # float32 copies of the layers whose outputs the objective adds up (see the config)
+        if config.float32_objective:  # the objective's columns of the decoder head in float32 (see the config)
             self._objective_weight, self._objective_bias = self._objective_weight.float(), self._objective_bias.float()
-            self._prior_head = self._prior_head.float()
         self._objective_mean, self._objective_std = token_mean[columns[:2]], token_std[columns[:2]]
 
     # -- model calls, cached or not ------------------------------------------------------------------------------------
@@ -204,14 +204,10 @@ class LatentPlanner:
     def _prior_log_probs(self, observation: torch.Tensor, sequences: torch.Tensor, cache: KVCache | None) -> torch.Tensor:
         """log p(next code | sequence, s) for every row; the cache (when used) already holds all but the last code."""
         if cache is None:
-            features = self.prior.features(observation, sequences)[:, -1]
+            logits = self.prior.logits(observation, sequences)[:, -1]
         else:
             new = sequences[:, -1:] if sequences.shape[1] else None
-            features = self.prior.features(observation, new, cache)[:, -1]
-        if self.config.float32_objective:
-            logits = F.linear(features.float(), self._prior_head)
-        else:
-            logits = self.prior.head(features)
+            logits = self.prior.logits(observation, new, cache)[:, -1]
         return F.log_softmax(logits.float(), dim=-1)
 
     def _mixing(self, observation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -272,9 +268,11 @@ class LatentPlanner:
         latent_step = self.vqvae.latent_step
         n_codes = config.horizon // latent_step
         device = observation.device
-        dtype = self.prior.head.weight.dtype if not torch.is_autocast_enabled(device.type) else torch.bfloat16
+        autocast = torch.is_autocast_enabled(device.type)
+        decoder_dtype = self.vqvae.decoder_pos.dtype if not autocast else torch.bfloat16
         mixing = self._mixing(observation)
-        observation = observation.to(dtype)
+        prior_observation = observation.to(self.prior.head.weight.dtype if not autocast else torch.bfloat16)
+        observation = observation.to(decoder_dtype)
         log_beta = math.log(config.prob_threshold)
         discount = config.discount
         step_discounts = discount ** torch.arange(latent_step, device=device, dtype=torch.float32)
@@ -291,7 +289,7 @@ class LatentPlanner:
         parents: list[torch.Tensor] = []
         kept: list[torch.Tensor] = []
         for t in range(n_codes):
-            log_probs = self._prior_log_probs(observation[rows_env], sequences, prior_cache)
+            log_probs = self._prior_log_probs(prior_observation[rows_env], sequences, prior_cache)
             count = first if t == 0 else expansion
             sampling = torch.zeros_like(log_probs) if config.planner == "uniform" else log_probs
             rows = sampling.shape[0]

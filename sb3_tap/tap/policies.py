@@ -167,6 +167,8 @@ class TAPPolicy(OfflinePolicy):
                     pack_linears_for_cpu_inference(copy.deepcopy(self.prior).to(torch.bfloat16).eval()),
                 )
             vqvae, prior = self._bf16_modules
+            if self.planner_config.float32_objective:
+                prior = self.prior  # the penalty's log-probabilities in float32 (see PlannerConfig.float32_objective)
         return LatentPlanner(vqvae, prior, self.token_mean, self.token_std, self.planner_config)
 
     def set_training_mode(self, mode: bool) -> None:
