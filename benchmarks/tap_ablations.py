@@ -150,7 +150,7 @@ def write_table(out: Path, name: str, settings: list[str], command: str) -> None
         report = json.loads(path.read_text())
         reports[(path.parent.name, report["setting"])] = report
     known = settings + sorted({setting for _, setting in reports} - set(settings))
-    tmp = out / "table.md.tmp"
+    tmp = out / f"table.md.{os.getpid()}.tmp"
     tmp.write_text(table(name, known, reports, command))
     tmp.replace(out / "table.md")
 
