@@ -187,3 +187,77 @@ def test_short_episode_fails_or_is_dropped(make_episodes: Callable[..., list]) -
     assert len(windows) == 3 and windows.episodes.n_episodes == 1
     with pytest.raises(ValueError, match="No episode"):
         TrajectoryWindows(episodes, sequence_length=12, latent_step=4, drop_short=True)
+
+
+@pytest.mark.parametrize(
+    ("terminal_reward", "reward_stats"), list(itertools.product(["add", "set"], ["with_penalty", "without_penalty"]))
+)
+def test_terminal_reward_and_reward_stats(terminal_reward: str, reward_stats: str) -> None:
+    episodes = _hand_episodes()  # rewards [1, 2, 3 | 4, 5]; A ends in a termination, B in a truncation
+    windows = TrajectoryWindows(
+        episodes,
+        sequence_length=3,
+        latent_step=1,
+        discount=0.5,
+        termination_penalty=-10.0,
+        terminal_reward=terminal_reward,
+        reward_stats=reward_stats,
+    )
+    # "add": 3 + (-10) at A's terminal step; "set" (the reference): the terminal reward becomes the penalty itself
+    penalised = [1, 2, -7, 4, 5] if terminal_reward == "add" else [1, 2, -10, 4, 5]
+    np.testing.assert_allclose(windows.rewards, penalised)
+    # values always come from the penalised rewards (gamma = 0.5, current reward excluded), and so do their stats
+    values = [2 + 0.5 * penalised[2], penalised[2], 0, 5, 0]
+    np.testing.assert_allclose(windows.values, values)
+    stats = windows.stats
+    assert stats.value_mean == pytest.approx(np.mean(values)) and stats.value_std == pytest.approx(np.std(values))
+    # the reward statistics: of the penalised rewards, or of the dataset's own (mean 3, std sqrt 2)
+    fitted = penalised if reward_stats == "with_penalty" else [1, 2, 3, 4, 5]
+    assert stats.reward_mean == pytest.approx(np.mean(fitted)) and stats.reward_std == pytest.approx(np.std(fitted))
+    # the tokens hold the penalised rewards, normalised with those statistics
+    reward_column = windows.tokens[windows.mask == 1][:, windows.slices["reward"]][:, 0]
+    np.testing.assert_allclose(reward_column, (np.array(penalised) - np.mean(fitted)) / np.std(fitted), rtol=1e-5)
+
+
+def test_terminal_reward_options_are_checked() -> None:
+    episodes = _hand_episodes()
+    np.testing.assert_allclose(
+        apply_termination_penalty(episodes.rewards, episodes.terminations, episodes.episode_starts, -10.0, mode="set"),
+        [1, 2, -10, 4, 5],
+    )
+    with pytest.raises(ValueError, match=r"mode must be one of \('add', 'set'\), got 'replace'"):
+        apply_termination_penalty(episodes.rewards, episodes.terminations, episodes.episode_starts, -1.0, mode="replace")
+    with pytest.raises(ValueError, match=r"terminal_reward must be one of \('add', 'set'\), got 'sets'"):
+        TrajectoryWindows(episodes, 3, 1, terminal_reward="sets")
+    with pytest.raises(ValueError, match=r"reward_stats must be one of \('with_penalty', 'without_penalty'\), got 'raw'"):
+        TrajectoryWindows(episodes, 3, 1, reward_stats="raw")
+    with pytest.raises(ValueError, match="flag_truncations must be True or False, got 0"):
+        TrajectoryWindows(episodes, 3, 1, flag_truncations=0)  # type: ignore[arg-type]
+
+
+def test_window_terminations() -> None:
+    episodes = _hand_episodes()  # A: 3 steps, terminated; B: 2 steps, truncated
+    # a window holds the terminal step among its real steps iff it starts within sequence_length - 1 steps of it
+    two = TrajectoryWindows(episodes, sequence_length=2, latent_step=1)
+    np.testing.assert_array_equal(two.window_terminations, [False, True, True, False, False])
+    three = TrajectoryWindows(episodes, sequence_length=3, latent_step=1)
+    np.testing.assert_array_equal(three.window_terminations, [True, True, True, False, False])
+    truncated_only = _hand_episodes()
+    truncated_only.terminations[:] = False
+    assert not TrajectoryWindows(truncated_only, sequence_length=3, latent_step=1).window_terminations.any()
+
+
+def test_flag_truncations_false_flags_only_terminations() -> None:
+    episodes = _hand_episodes()
+    flag = token_slices(2, 1)["flag"]
+    # rows: A's 3 real steps, its 3 padding rows, B's 2 real steps, its 3 padding rows
+    default = TrajectoryWindows(episodes, sequence_length=4, latent_step=2)
+    np.testing.assert_array_equal(default.tokens[:, flag][:, 0], [0, 0, 0, 1, 1, 1, 0, 0, 1, 1, 1])
+    np.testing.assert_array_equal(default.flag_mask, np.ones(11))
+    windows = TrajectoryWindows(episodes, sequence_length=4, latent_step=2, flag_truncations=False)
+    # after A's termination the padding is flagged past-the-end; after B's truncation it keeps flag 0, masked out
+    np.testing.assert_array_equal(windows.tokens[:, flag][:, 0], [0, 0, 0, 1, 1, 1, 0, 0, 0, 0, 0])
+    np.testing.assert_array_equal(windows.flag_mask, [1, 1, 1, 1, 1, 1, 1, 1, 0, 0, 0])
+    np.testing.assert_array_equal(windows.mask, default.mask)  # the reconstruction mask is the same
+    # everything but the flag column is as before
+    np.testing.assert_array_equal(np.delete(windows.tokens, flag, axis=1), np.delete(default.tokens, flag, axis=1))

@@ -26,6 +26,15 @@ default: &locomotion
   ood_weight: 500.0           # alpha of the OOD penalty
   prob_threshold: 0.05        # beta
   planner: beam
+  # Training options of the A/B study against the reference implementation (latentplan); the defaults, listed here,
+  # keep this package's behaviour (see TAP's docstring for the reference's values):
+  #   terminal_reward: add                 # add | set (reference: the terminal reward := termination_penalty)
+  #   reward_stats: with_penalty           # with_penalty | without_penalty (reference: reward stats before the penalty)
+  #   loss_weighting: group                # group | column (reference: one weighted mean over all s, a, r, V columns)
+  #   learning_rate_schedule: constant     # constant | cosine (per stage: warm-up, cosine decay to 0.1 learning_rate)
+  #   warmup: 0.0                          # cosine only: warm-up updates (int) or fraction of each stage (float)
+  #   termination_oversampling: 1.0        # >= 1: weight of windows that reach a true termination
+  #   flag_truncations: true               # false: no past-end flag (and no flag loss) after time-limit truncations
   policy_kwargs:
     n_layer: 4
     n_head: 4

@@ -1,4 +1,4 @@
-"""Uniform minibatch sampling from arrays held on the training device."""
+"""Minibatch sampling (uniform, or weighted per sample) from arrays held on the training device."""
 
 from __future__ import annotations
 
@@ -17,6 +17,8 @@ class ArraySampler:
     :param device: where the arrays live and batches are produced
     :param window_starts: rows at which windows may start, or ``None`` for row sampling
     :param window_length: rows per window
+    :param weights: relative sampling weight of every sample (row, or window start), non-negative with a positive sum;
+        ``None`` draws uniformly (with the same random draws as before weights existed)
     """
 
     def __init__(
@@ -25,6 +27,7 @@ class ArraySampler:
         device: torch.device | str,
         window_starts: np.ndarray | None = None,
         window_length: int = 1,
+        weights: np.ndarray | None = None,
     ) -> None:
         lengths = {name: len(array) for name, array in arrays.items()}
         if len(set(lengths.values())) != 1:
@@ -44,13 +47,30 @@ class ArraySampler:
             self.n_samples = n_rows
         if self.n_samples == 0:
             raise ValueError("cannot sample from an empty dataset")
+        self.weights: np.ndarray | None = None
+        self._cumulative: torch.Tensor | None = None
+        if weights is not None:
+            weights = np.asarray(weights, dtype=np.float64).reshape(-1)
+            if len(weights) != self.n_samples:
+                raise ValueError(f"expected one weight per sample ({self.n_samples}), got {len(weights)}")
+            if not np.all(np.isfinite(weights)) or np.any(weights < 0) or weights.sum() <= 0:
+                raise ValueError("weights must be finite and non-negative with a positive sum")
+            self.weights = weights
+            # Inverse-CDF sampling: torch.multinomial is limited to 2**24 categories, datasets can hold more windows.
+            self._cumulative = torch.as_tensor(np.cumsum(weights), device=self.device)
 
     def __len__(self) -> int:
         return self.n_samples
 
     def sample(self, batch_size: int, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
-        """Draw ``batch_size`` samples uniformly with replacement."""
-        index = torch.randint(self.n_samples, (batch_size,), device=self.device, generator=generator)
+        """Draw ``batch_size`` samples with replacement, uniformly or in proportion to ``weights``."""
+        if self._cumulative is None:
+            index = torch.randint(self.n_samples, (batch_size,), device=self.device, generator=generator)
+        else:
+            total = self._cumulative[-1]
+            uniform = torch.rand(batch_size, dtype=torch.float64, device=self.device, generator=generator) * total
+            # right=True skips zero-weight samples (equal cumulative sums); the clamp guards u * total rounding to total.
+            index = torch.searchsorted(self._cumulative, uniform, right=True).clamp_(max=self.n_samples - 1)
         if self.starts is not None:
             index = self.starts[index, None] + self.offsets
         return {name: array[index] for name, array in self.arrays.items()}

@@ -81,3 +81,14 @@ def check_setting_types(
             if not check(value):
                 allowed = f"{expected} or None" if name in optional else expected
                 raise ValueError(f"{name} must be {allowed}, got {value!r} ({type(value).__name__})")
+
+
+def check_choice(name: str, value: Any, choices: Sequence[str]) -> None:
+    """Raise a ValueError naming the setting, the allowed values and the value given, unless ``value`` is one of them.
+
+    :param name: the setting's name
+    :param value: the value given
+    :param choices: the allowed values
+    """
+    if not isinstance(value, str) or value not in choices:
+        raise ValueError(f"{name} must be one of {tuple(choices)}, got {value!r}")

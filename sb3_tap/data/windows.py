@@ -8,7 +8,8 @@ with :class:`NormalizationStats`. The token layout (``obs_dim = D_s``, ``act_dim
     columns [D_s, D_s + D_a)         action       (normalised)
     column  D_s + D_a                reward       (normalised; includes the termination penalty, if any)
     column  D_s + D_a + 1            value        (normalised discounted reward-to-go, excluding the current reward)
-    column  D_s + D_a + 2            flag         (0 on real steps, 1 on padding past the episode end; not normalised)
+    column  D_s + D_a + 2            flag         (0 on real steps, 1 on padding past the episode end; not normalised;
+                                                   with ``flag_truncations=False`` 1 only past a true termination)
 
 so ``token_dim = D_s + D_a + 3``.
 
@@ -39,6 +40,13 @@ from sb3_tap.data.episodes import EpisodeData
 STD_FLOOR = 1e-3
 
 ArrayOrTensor = TypeVar("ArrayOrTensor", np.ndarray, torch.Tensor, float)
+
+#: How the termination penalty meets the reward of a terminal step: "add" it to the reward, or "set" the reward to it
+#: (the reference implementation, latentplan).
+TERMINAL_REWARDS = ("add", "set")
+#: Which rewards the reward statistics are fitted on: "with_penalty" (the penalised rewards the tokens hold) or
+#: "without_penalty" (the dataset's rewards, as the reference implementation takes them before the penalty).
+REWARD_STATS = ("with_penalty", "without_penalty")
 
 
 def token_slices(obs_dim: int, act_dim: int) -> dict[str, slice]:
@@ -99,28 +107,54 @@ def discounted_returns_to_go(rewards: np.ndarray, episode_starts: np.ndarray, di
     return values.astype(np.float32)
 
 
+def terminal_steps(terminations: np.ndarray, episode_starts: np.ndarray) -> np.ndarray:
+    """
+    Indices of the final steps of the episodes that end with a true termination (not a truncation).
+
+    :param terminations: ``(N,)`` termination flags.
+    :param episode_starts: ``(n_episodes + 1,)`` episode offsets.
+    :return: ``(n_terminated,)`` int64 step indices, in episode order.
+    """
+    terminations = np.asarray(terminations, dtype=bool).reshape(-1)
+    starts = _validate_starts(episode_starts, len(terminations))
+    last_steps = starts[1:][np.diff(starts) > 0] - 1
+    return last_steps[terminations[last_steps]]
+
+
+def _check_choice(name: str, value: Any, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {choices}, got {value!r}")
+
+
 def apply_termination_penalty(
-    rewards: np.ndarray, terminations: np.ndarray, episode_starts: np.ndarray, penalty: float | None
+    rewards: np.ndarray,
+    terminations: np.ndarray,
+    episode_starts: np.ndarray,
+    penalty: float | None,
+    mode: str = "add",
 ) -> np.ndarray:
     """
-    Add ``penalty`` to the reward of the final step of every episode that ends with a true termination.
+    Apply ``penalty`` to the reward of the final step of every episode that ends with a true termination.
 
     Truncated episodes (time limit) are left alone: they did not fail.
 
     :param rewards: ``(N,)`` rewards.
     :param terminations: ``(N,)`` termination flags.
     :param episode_starts: ``(n_episodes + 1,)`` episode offsets.
-    :param penalty: value added (e.g. -100 for locomotion), or None for no penalty.
+    :param penalty: the penalty (e.g. -100 for locomotion), or None for no penalty.
+    :param mode: one of :data:`TERMINAL_REWARDS`: "add" the penalty to the terminal reward, or "set" the terminal
+        reward to the penalty (the reference implementation's choice).
     :return: a float32 copy of the rewards.
     """
+    _check_choice("mode", mode, TERMINAL_REWARDS)
     rewards = np.array(rewards, dtype=np.float32).reshape(-1)
     if penalty is None or len(rewards) == 0:
         return rewards
-    starts = _validate_starts(episode_starts, len(rewards))
-    non_empty = np.diff(starts) > 0
-    last_steps = starts[1:][non_empty] - 1
-    terminated = last_steps[np.asarray(terminations, dtype=bool).reshape(-1)[last_steps]]
-    rewards[terminated] += np.float32(penalty)
+    terminated = terminal_steps(terminations, _validate_starts(episode_starts, len(rewards)))
+    if mode == "add":
+        rewards[terminated] += np.float32(penalty)
+    else:
+        rewards[terminated] = np.float32(penalty)
     return rewards
 
 
@@ -281,8 +315,17 @@ class TrajectoryWindows:
     :param sequence_length: window length ``T`` in steps; a positive multiple of ``latent_step``.
     :param latent_step: number of steps each TAP latent code covers.
     :param discount: discount of the values (reward-to-go).
-    :param termination_penalty: added to the reward of the last step of terminated (not truncated) episodes before
+    :param termination_penalty: applied to the reward of the last step of terminated (not truncated) episodes before
         values are computed (-100 for locomotion as in the TAP paper; None for Adroit / AntMaze).
+    :param terminal_reward: how (one of :data:`TERMINAL_REWARDS`): "add" the penalty to that reward (default), or
+        "set" that reward to the penalty (the reference implementation).
+    :param reward_stats: what the reward mean / std are fitted on (one of :data:`REWARD_STATS`): "with_penalty", the
+        penalised rewards (default), or "without_penalty", the dataset's rewards before the penalty (the reference
+        implementation; one -100 among ~1-per-step rewards otherwise inflates the std, e.g. 0.97 -> 5.79 on hopper).
+        Values are computed from the penalised rewards, and their statistics fitted on them, either way.
+    :param flag_truncations: the padding after an episode that does not end in a true termination (a time-limit
+        truncation) has flag 1 like any padding (default), or, with False, flag 0 and :attr:`flag_mask` 0, so that
+        only true terminations teach the past-end flag.
     :param stats: normalise with these statistics instead of fitting them on ``episodes`` (a trained model's, when
         training resumes on a dataset)
     :param drop_short: episodes shorter than ``latent_step`` raise a ValueError by default (they cannot fill a single
@@ -297,9 +340,16 @@ class TrajectoryWindows:
         discount: float = 0.99,
         termination_penalty: float | None = None,
         *,
+        terminal_reward: str = "add",
+        reward_stats: str = "with_penalty",
+        flag_truncations: bool = True,
         drop_short: bool = False,
         stats: NormalizationStats | None = None,
     ) -> None:
+        _check_choice("terminal_reward", terminal_reward, TERMINAL_REWARDS)
+        _check_choice("reward_stats", reward_stats, REWARD_STATS)
+        if not isinstance(flag_truncations, bool | np.bool_):
+            raise ValueError(f"flag_truncations must be True or False, got {flag_truncations!r}")
         if int(latent_step) != latent_step or latent_step < 1:
             raise ValueError(f"latent_step must be a positive integer, got {latent_step!r}")
         if int(sequence_length) != sequence_length or sequence_length < 1 or sequence_length % latent_step != 0:
@@ -327,6 +377,8 @@ class TrajectoryWindows:
         self.latent_step = int(latent_step)
         self.discount = float(discount)
         self.termination_penalty = termination_penalty
+        self.terminal_reward, self.reward_stats = terminal_reward, reward_stats
+        self.flag_truncations = bool(flag_truncations)
         self.observation_dim = episodes.observation_dim
         self.action_dim = episodes.action_dim
         self.token_dim = self.observation_dim + self.action_dim + 3
@@ -334,13 +386,15 @@ class TrajectoryWindows:
 
         #: Raw (unnormalised) rewards of the real steps, termination penalty included.
         self.rewards = apply_termination_penalty(
-            episodes.rewards, episodes.terminations, episodes.episode_starts, termination_penalty
+            episodes.rewards, episodes.terminations, episodes.episode_starts, termination_penalty, terminal_reward
         )
         #: Raw (unnormalised) values of the real steps.
         self.values = discounted_returns_to_go(self.rewards, episodes.episode_starts, self.discount)
-        self.stats = (
-            stats if stats is not None else NormalizationStats.from_episodes(episodes, self.values, rewards=self.rewards)
-        )
+        if stats is None:
+            # None: from_episodes takes the dataset's own rewards, before the penalty.
+            stats_rewards = self.rewards if reward_stats == "with_penalty" else None
+            stats = NormalizationStats.from_episodes(episodes, self.values, rewards=stats_rewards)
+        self.stats = stats
         self._build_tokens()
 
     def _build_tokens(self) -> None:
@@ -354,6 +408,12 @@ class TrajectoryWindows:
         self.window_timesteps = np.arange(episodes.n_steps, dtype=np.int64) - episodes.episode_starts[step_episode]
         #: Episode index (into ``self.episodes``) of every window.
         self.window_episodes = step_episode
+        terminated = np.zeros(n_episodes, dtype=bool)
+        terminated[step_episode[terminal_steps(episodes.terminations, episodes.episode_starts)]] = True
+        #: Whether each window's real steps include the terminal step of a truly terminated (not truncated) episode.
+        self.window_terminations = terminated[step_episode] & (
+            self.window_timesteps >= episodes.episode_lengths[step_episode] - self.sequence_length
+        )
         n_rows = episodes.n_steps + n_episodes * n_pad
 
         tokens = np.zeros((n_rows, self.token_dim), dtype=np.float32)
@@ -364,15 +424,22 @@ class TrajectoryWindows:
         tokens[real, slices["value"]] = stats.normalize_value(self.values)[:, None]
         mask = np.zeros(n_rows, dtype=np.float32)
         mask[real] = 1.0
+        flag_mask = np.ones(n_rows, dtype=np.float32)
         if n_pad > 0:
             first_pad = episodes.episode_starts[1:] + np.arange(n_episodes, dtype=np.int64) * n_pad
             pad_rows = (first_pad[:, None] + np.arange(n_pad, dtype=np.int64)).reshape(-1)
             final_obs = stats.normalize_observation(episodes.observations[episodes.final_observation_rows()])
             # Action, reward and value stay 0 = the dataset mean in normalised space.
             tokens[pad_rows, slices["observation"]] = np.repeat(final_obs, n_pad, axis=0)
-            tokens[pad_rows, slices["flag"]] = 1.0
+            flagged = np.ones(n_episodes, dtype=bool) if self.flag_truncations else terminated
+            flagged_rows = np.repeat(flagged, n_pad)
+            tokens[pad_rows[flagged_rows], slices["flag"]] = 1.0
+            # A truncation says nothing about what came next: its padding neither teaches flag 1 nor flag 0.
+            flag_mask[pad_rows[~flagged_rows]] = 0.0
         self.tokens = tokens
         self.mask = mask
+        #: 1 on the rows whose flag is a training target (all rows unless ``flag_truncations=False``).
+        self.flag_mask = flag_mask
 
     def __len__(self) -> int:
         """Number of windows (one per real step)."""

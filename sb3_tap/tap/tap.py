@@ -11,6 +11,7 @@ Training has the paper's two stages, counted in gradient updates by ``learn``:
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import fields
 from typing import Any, ClassVar
@@ -19,12 +20,15 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
+from stable_baselines3.common.utils import update_learning_rate
 
 from sb3_tap.common.offline_algorithm import DatasetLike, OfflineAlgorithm
 from sb3_tap.common.policies import OfflinePolicy
 from sb3_tap.common.sampling import ArraySampler
-from sb3_tap.common.settings import is_integer, is_number, replace_settings
+from sb3_tap.common.schedules import LR_SCHEDULES, check_warmup, stage_learning_rate, warmup_updates
+from sb3_tap.common.settings import check_choice, is_integer, is_number, replace_settings
 from sb3_tap.data import EpisodeData, TrajectoryWindows, token_slices
+from sb3_tap.data.windows import REWARD_STATS, TERMINAL_REWARDS
 from sb3_tap.tap.planning import PlannerConfig
 from sb3_tap.tap.policies import TAPPolicy
 
@@ -44,6 +48,27 @@ def _check_prior_start(prior_start: float | int) -> None:
         raise ValueError(f"prior_start as an update number must be >= 1 (the VQ-VAE trains first), got {prior_start}")
 
 
+#: How the VQ-VAE's reconstruction errors are averaged: "group" (each of s, a, r, V over its columns, the four summed
+#: with a weighted by action_weight) or "column" (the reference's single weighted mean over all s, a, r, V columns).
+LOSS_WEIGHTINGS = ("group", "column")
+
+
+def _check_training_options(
+    learning_rate: float | Schedule, learning_rate_schedule: str, warmup: float | int, termination_oversampling: float
+) -> None:
+    check_choice("learning_rate_schedule", learning_rate_schedule, LR_SCHEDULES)
+    check_warmup(warmup)
+    if learning_rate_schedule == "constant" and warmup != 0:
+        raise ValueError(f"warmup applies to learning_rate_schedule='cosine' only, got warmup={warmup!r} with 'constant'")
+    if learning_rate_schedule == "cosine" and not is_number(learning_rate):
+        raise ValueError(
+            "learning_rate_schedule='cosine' schedules a constant learning_rate itself: "
+            f"expected a number, got {learning_rate!r}"
+        )
+    if not is_number(termination_oversampling) or not math.isfinite(termination_oversampling) or termination_oversampling < 1:
+        raise ValueError(f"termination_oversampling must be a finite number >= 1, got {termination_oversampling!r}")
+
+
 # Planning settings a trained model may not change: TAP's value targets (and so V in the objective) used this discount.
 _FIXED_AFTER_TRAINING = {"discount": "TAP's value targets were computed with it; set it when training"}
 # Arguments TAP hands its policy itself: in policy_kwargs they would clash.
@@ -57,7 +82,7 @@ class TAP(OfflineAlgorithm):
         (``n_layer``, ``n_head``, ``n_embd``, ``dropout``, ``n_codes``, ``code_dim``, ...)
     :param dataset: Minari id, list of ids (concatenated) or ``MinariDataset``
     :param env: optional evaluation env (its spaces must match the dataset's)
-    :param learning_rate: AdamW learning rate of both stages
+    :param learning_rate: AdamW learning rate of both stages (the peak rate under ``learning_rate_schedule="cosine"``)
     :param batch_size: minibatch size
     :param sequence_length: training window T in steps (a multiple of ``latent_step``)
     :param latent_step: steps per latent code L
@@ -67,6 +92,28 @@ class TAP(OfflineAlgorithm):
     :param action_weight: weight of the action reconstruction loss
     :param commitment_weight: weight of the VQ commitment loss
     :param max_grad_norm: gradient-norm clip
+    :param terminal_reward: how ``termination_penalty`` meets the reward of a true terminal step: "add" it (default) or
+        "set" the reward to it (the reference implementation)
+    :param reward_stats: what the reward normalisation is fitted on: "with_penalty", the penalised rewards (default), or
+        "without_penalty", the dataset's rewards before the penalty (the reference); values always come from the
+        penalised rewards, with their own statistics
+    :param loss_weighting: the VQ-VAE reconstruction loss: "group" (default: s, a, r, V each averaged over its columns,
+        summed with a times ``action_weight``) or "column" (the reference: one mean over the real tokens of
+        ``sum_c w_c err_c / n_columns`` over the s, a, r, V columns, with w = ``action_weight`` on a and 1 elsewhere)
+    :param learning_rate_schedule: "constant" (default: ``learning_rate`` as given, an SB3 schedule included, over the
+        progress of each ``learn``) or "cosine": each stage (VQ-VAE: updates [0, prior start), prior: [prior start,
+        the first learn's total)) warms up linearly over ``warmup`` updates to ``learning_rate``, then decays by a
+        cosine to 0.1 ``learning_rate`` at its last update (the reference's per-stage warm-up + cosine schedule, with
+        its 0.1 floor reached at the stage's end); resumed learns continue it, updates past the end keep 0.1
+        ``learning_rate`` (``sb3_tap.common.schedules.stage_learning_rate``). Not ``lr_schedule``: SB3 uses that name
+    :param warmup: warm-up of each stage under "cosine": a number of updates (int) or a fraction of the stage (float)
+    :param termination_oversampling: windows whose real steps include the terminal step of a terminated (not truncated)
+        episode are drawn with this weight relative to the others (1: uniform, today's draws), in the VQ-VAE stage and
+        in the prior stage's code sampler alike (the prior sees the windows the encoder was trained on); the reference
+        samples uniformly
+    :param flag_truncations: whether the padding after a truncated episode has the past-end flag 1 like that after a
+        termination (default); with False it keeps flag 0 and is left out of the flag loss, so only true terminations
+        teach the flag (the reference flags every episode end)
     :param horizon: planning horizon H in steps (a multiple of L)
     :param beam_width: beam width B
     :param expansion: expansion factor E
@@ -112,6 +159,13 @@ class TAP(OfflineAlgorithm):
         action_weight: float = 5.0,
         commitment_weight: float = 1.0,
         max_grad_norm: float = 1.0,
+        terminal_reward: str = "add",
+        reward_stats: str = "with_penalty",
+        loss_weighting: str = "group",
+        learning_rate_schedule: str = "constant",
+        warmup: float | int = 0.0,
+        termination_oversampling: float = 1.0,
+        flag_truncations: bool = True,
         horizon: int = 15,
         beam_width: int = 64,
         expansion: int = 4,
@@ -133,6 +187,15 @@ class TAP(OfflineAlgorithm):
         _check_prior_start(prior_start)
         self.prior_start = prior_start
         self.action_weight, self.commitment_weight, self.max_grad_norm = action_weight, commitment_weight, max_grad_norm
+        check_choice("terminal_reward", terminal_reward, TERMINAL_REWARDS)
+        check_choice("reward_stats", reward_stats, REWARD_STATS)
+        check_choice("loss_weighting", loss_weighting, LOSS_WEIGHTINGS)
+        if not isinstance(flag_truncations, bool | np.bool_):
+            raise ValueError(f"flag_truncations must be True or False, got {flag_truncations!r}")
+        _check_training_options(learning_rate, learning_rate_schedule, warmup, termination_oversampling)
+        self.terminal_reward, self.reward_stats, self.loss_weighting = terminal_reward, reward_stats, loss_weighting
+        self.learning_rate_schedule, self.warmup = learning_rate_schedule, warmup
+        self.termination_oversampling, self.flag_truncations = termination_oversampling, bool(flag_truncations)
         self.planner_config = PlannerConfig(
             horizon=horizon,
             beam_width=beam_width,
@@ -150,6 +213,9 @@ class TAP(OfflineAlgorithm):
         )
         self.replan_every, self.planning_seed = replan_every, planning_seed
         self.prior_start_update: int | None = None
+        #: One past the prior stage's last update under the "cosine" schedule (the first learn's total that exceeds
+        #: ``prior_start_update``); the VQ-VAE stage ends at ``prior_start_update``.
+        self.schedule_end_update: int | None = None
         self._code_sampler: ArraySampler | None = None
         self._plan_actions: np.ndarray | None = None  # (n_envs, horizon, action_dim) of the plans being executed
         self._plan_steps: np.ndarray | None = None  # (n_envs,) actions of its plan each env has executed
@@ -185,13 +251,31 @@ class TAP(OfflineAlgorithm):
     def _make_sampler(self, episodes: EpisodeData) -> ArraySampler:
         stats = self.policy.normalization() if self._normalization_fitted else None
         windows = TrajectoryWindows(
-            episodes, self.sequence_length, self.latent_step, self.discount, self.termination_penalty, stats=stats
+            episodes,
+            self.sequence_length,
+            self.latent_step,
+            self.discount,
+            self.termination_penalty,
+            terminal_reward=self.terminal_reward,
+            reward_stats=self.reward_stats,
+            flag_truncations=self.flag_truncations,
+            stats=stats,
         )
         if not self._normalization_fitted:
             self.policy.set_normalization(windows.stats)
-        return ArraySampler(
-            {"tokens": windows.tokens, "mask": windows.mask}, self.device, windows.starts, self.sequence_length
-        )
+        arrays = {"tokens": windows.tokens, "mask": windows.mask}
+        if not self.flag_truncations:  # all ones otherwise: the default keeps today's unmasked flag loss
+            arrays["flag_mask"] = windows.flag_mask
+        weights = None
+        if self.termination_oversampling != 1:  # None keeps today's uniform draws exactly
+            if not windows.window_terminations.any():
+                warnings.warn(
+                    f"termination_oversampling={self.termination_oversampling} but no episode of the dataset terminates: "
+                    "windows are drawn uniformly",
+                    stacklevel=2,
+                )
+            weights = np.where(windows.window_terminations, float(self.termination_oversampling), 1.0)
+        return ArraySampler(arrays, self.device, windows.starts, self.sequence_length, weights=weights)
 
     def set_dataset(self, dataset: DatasetLike) -> None:
         super().set_dataset(dataset)
@@ -207,6 +291,18 @@ class TAP(OfflineAlgorithm):
         if self.prior_start_update is None or self.num_timesteps == 0:
             start = self.prior_start
             self.prior_start_update = round(start * total) if isinstance(start, float) else int(start)
+            self.schedule_end_update = total
+        elif self.schedule_end_update is None or self.schedule_end_update <= self.prior_start_update:
+            # the first learn ended before the prior stage: the prior's schedule spans the first learn that reaches it
+            self.schedule_end_update = total
+        if self.learning_rate_schedule == "cosine":
+            prior_length = self.schedule_end_update - self.prior_start_update
+            for stage, length in (("VQ-VAE", self.prior_start_update), ("prior", prior_length)):
+                if 0 < length <= warmup_updates(self.warmup, length):
+                    warnings.warn(
+                        f"warmup={self.warmup} covers the whole {stage} stage ({length} updates): its rate never decays",
+                        stacklevel=3,
+                    )
         if self.prior_start_update >= total:
             warnings.warn(
                 f"the prior stage starts at update {self.prior_start_update} but this learn() ends at update {total}: "
@@ -239,7 +335,9 @@ class TAP(OfflineAlgorithm):
             with self.autocast():
                 codes.append(self.policy.vqvae.quantizer.nearest(self.policy.vqvae.encode(tokens[rows])))
         observations = tokens[sampler.starts, : self.policy.obs_dim]
-        return ArraySampler({"observations": observations.cpu().numpy(), "codes": torch.cat(codes).cpu().numpy()}, self.device)
+        arrays = {"observations": observations.cpu().numpy(), "codes": torch.cat(codes).cpu().numpy()}
+        # one entry per window, in the windows' order: the same termination_oversampling weights apply
+        return ArraySampler(arrays, self.device, weights=sampler.weights)
 
     def train_step(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor | float]:
         if "codes" in batch:
@@ -247,7 +345,16 @@ class TAP(OfflineAlgorithm):
         return self._vqvae_step(batch)
 
     def _optimize(self, loss: torch.Tensor, optimizer: torch.optim.Optimizer, module: torch.nn.Module) -> torch.Tensor:
-        self._update_learning_rate(optimizer)
+        stage_end = self.schedule_end_update
+        if self.learning_rate_schedule == "cosine" and self.prior_start_update is not None and stage_end is not None:
+            # SB3's schedules follow the progress of one learn; each stage here has its own, counted in updates
+            start, end = (self.prior_start_update, stage_end) if self.in_prior_stage else (0, self.prior_start_update)
+            peak = self.lr_schedule(1.0)  # the constant learning_rate (checked on construction)
+            rate = stage_learning_rate(self.num_timesteps, start, end, peak, self.warmup)
+            self.logger.record("train/learning_rate", rate)
+            update_learning_rate(optimizer, rate)
+        else:  # also a train_step outside learn (no stages known yet)
+            self._update_learning_rate(optimizer)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(module.parameters(), self.max_grad_norm)
@@ -266,11 +373,25 @@ class TAP(OfflineAlgorithm):
             columns = slices[name]
             error = (reconstruction[..., columns] - tokens[..., columns]).pow(2).mean(-1)
             losses[name] = (error * mask).sum() / n_real
+        if self.loss_weighting == "group":
+            reconstruction_loss = (
+                losses["observation"] + self.action_weight * losses["action"] + losses["reward"] + losses["value"]
+            )
+        else:
+            # one mean over the s, a, r, V columns of every real token, a weighted: a wide state no longer counts as
+            # much as the single reward column
+            columns = slice(0, slices["value"].stop)
+            weights = torch.ones(columns.stop, device=tokens.device)
+            weights[slices["action"]] = self.action_weight
+            error = ((reconstruction[..., columns] - tokens[..., columns]).pow(2) * weights).mean(-1)
+            reconstruction_loss = (error * mask).sum() / n_real
         flag = slices["flag"]
-        flag_loss = F.binary_cross_entropy_with_logits(reconstruction[..., flag], tokens[..., flag])
-        reconstruction_loss = (
-            losses["observation"] + self.action_weight * losses["action"] + losses["reward"] + losses["value"]
-        )
+        if "flag_mask" in batch:  # flag_truncations=False: the padding after truncations is no flag target
+            flag_mask = batch["flag_mask"]
+            bce = F.binary_cross_entropy_with_logits(reconstruction[..., flag], tokens[..., flag], reduction="none")
+            flag_loss = (bce[..., 0] * flag_mask).sum() / flag_mask.sum().clamp(min=1.0)
+        else:
+            flag_loss = F.binary_cross_entropy_with_logits(reconstruction[..., flag], tokens[..., flag])
         loss = reconstruction_loss + flag_loss + self.commitment_weight * out.commitment
         grad_norm = self._optimize(loss, self.policy.optimizer, self.policy.vqvae)
         return {
