@@ -243,3 +243,23 @@ def test_frozen_stream_repeats_the_same_draws_at_every_decision() -> None:
     policy = make_policy(stream_per_decision=False)
     obs = torch.randn(1, OBS_DIM)
     assert len({tuple(policy.plan(obs, deterministic=True).codes[0].tolist()) for _ in range(4)}) == 1
+
+
+@pytest.mark.parametrize("use_cache", [True, False])
+@pytest.mark.parametrize("prior_scale", [1.0, 1 / 30])
+@pytest.mark.parametrize("n_envs", [1, 3])
+def test_deduplicated_search_is_the_search_with_every_copy(use_cache: bool, prior_scale: float, n_envs: int) -> None:
+    """Peaked (make_policy's) and flat priors, cached and uncached, one and several envs: same codes and objectives."""
+    observations = torch.randn(n_envs, OBS_DIM)
+    plans = {}
+    for deduplicate in (True, False):
+        policy = make_policy(deduplicate=deduplicate, use_cache=use_cache, beam_width=6, expansion=4)
+        with torch.no_grad():
+            policy.prior.head.weight.mul_(prior_scale)
+        plans[deduplicate] = policy.plan(observations, deterministic=True)
+    assert torch.equal(plans[True].codes, plans[False].codes)
+    torch.testing.assert_close(plans[True].objective, plans[False].objective, atol=1e-3, rtol=1e-5)
+    torch.testing.assert_close(plans[True].trajectory, plans[False].trajectory, atol=1e-4, rtol=1e-4)
+    assert all(distinct == total for distinct, total in plans[False].candidates)
+    if prior_scale == 1.0:  # the peaked prior draws copies, and each is decoded once
+        assert all(distinct < total for distinct, total in plans[True].candidates)

@@ -21,7 +21,7 @@ per planned observation, so planning a batch of observations draws exactly what 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 import torch.nn.functional as F
@@ -69,6 +69,8 @@ class PlannerConfig:
     :param stream_per_decision: deterministic planning draws from a stream derived from (``planning_seed``, env,
         decision number within the episode), so it is reproducible without repeating the same quantiles of the prior at
         every step; False reuses ``planning_seed`` for every decision and env (the behaviour before the option)
+    :param deduplicate: compute candidates that repeat a (parent sequence, code) pair once and gather the results
+        (the same search; see :meth:`LatentPlanner.plan`); False computes every copy
     """
 
     horizon: int = 15
@@ -84,6 +86,7 @@ class PlannerConfig:
     ood_threshold: str = "cumulative"
     float32_objective: bool = False
     stream_per_decision: bool = False
+    deduplicate: bool = True
 
     def validate(self, latent_step: int, n_codes: int, sequence_length: int) -> None:
         """Raise a ValueError naming expected and given for settings the model cannot plan with."""
@@ -91,7 +94,7 @@ class PlannerConfig:
             self,
             integers=("horizon", "beam_width", "expansion", "n_samples"),
             numbers=("discount", "ood_weight", "prob_threshold"),
-            flags=("without_replacement", "use_cache", "float32_objective", "stream_per_decision"),
+            flags=("without_replacement", "use_cache", "float32_objective", "stream_per_decision", "deduplicate"),
         )
         if not 0.0 < self.discount <= 1.0:
             raise ValueError(f"discount must be in (0, 1], got {self.discount}")
@@ -130,6 +133,7 @@ class Plan:
     :param objective: Eq. 4 of each plan (N,)
     :param predicted_return: the return part of the objective, without the penalty (N,)
     :param log_prob: log p(codes | s) under the prior (N,)
+    :param candidates: per search step, (distinct candidates decoded, candidates) over all N observations
     """
 
     trajectory: torch.Tensor
@@ -137,6 +141,7 @@ class Plan:
     objective: torch.Tensor
     predicted_return: torch.Tensor
     log_prob: torch.Tensor
+    candidates: list[tuple[int, int]] = field(default_factory=list)
 
 
 def _uniforms(shape: tuple[int, ...], generators: list[torch.Generator], device: torch.device) -> torch.Tensor:
@@ -163,6 +168,24 @@ def sample_codes(
     uniform = _uniforms((rows, count), generators, log_probs.device).mul_(cdf[..., -1:])
     # right=True: a code of probability 0 owns an empty interval and is never drawn
     return torch.searchsorted(cdf, uniform, right=True).clamp_(max=k - 1)
+
+
+#: Batches of distinct rows are padded (with copies of their last row) to a multiple of this: oneDNN builds a kernel
+#: for every new batch shape, and a different number of distinct candidates in every plan made bf16 planning slower
+#: than computing every copy (measured: 108 ms against 88 ms per decision on a trained halfcheetah model).
+DISTINCT_BUCKET = 32
+
+
+def _pad_to_bucket(index: torch.Tensor) -> torch.Tensor:
+    """``index`` padded with copies of its last entry to a multiple of :data:`DISTINCT_BUCKET` entries."""
+    missing = -len(index) % DISTINCT_BUCKET
+    return torch.cat([index, index[-1:].expand(missing)]) if missing else index
+
+
+def _first_of_each(ids: torch.Tensor, n_ids: int) -> torch.Tensor:
+    """The first position of each of the ids 0..n_ids-1 in ``ids`` (every id occurs)."""
+    positions = torch.arange(len(ids), device=ids.device)
+    return torch.full((n_ids,), len(ids), dtype=torch.long, device=ids.device).scatter_reduce_(0, ids, positions, "amin")
 
 
 class LatentPlanner:
@@ -256,7 +279,14 @@ class LatentPlanner:
 
     @torch.no_grad()
     def plan(self, observation: torch.Tensor, generators: list[torch.Generator]) -> Plan:
-        """Plan for N normalised observations (N, S), one generator per observation."""
+        """Plan for N normalised observations (N, S), one generator per observation.
+
+        Rows (beams) and candidates holding the same code sequence for the same observation are computed once
+        (``deduplicate``): a trained prior is peaked, so many of the B * E draws repeat a (parent, code) pair. Every
+        row keeps an id of its sequence (rows with one id are copies); the prior runs on one row per id, the decoder on
+        one candidate per id, and the results are gathered back, so the search (copies in the beam included) is the
+        one without de-duplication. The caches hold one entry per id.
+        """
         config = self.config
         n_envs = observation.shape[0]
         if len(generators) != n_envs:
@@ -265,7 +295,7 @@ class LatentPlanner:
             first, beam, expansion = config.beam_width * config.expansion, config.beam_width, config.expansion
         else:
             first, beam, expansion = config.n_samples, config.n_samples, 1
-        latent_step = self.vqvae.latent_step
+        latent_step, vocabulary = self.vqvae.latent_step, self.prior.n_codes
         n_codes = config.horizon // latent_step
         device = observation.device
         autocast = torch.is_autocast_enabled(device.type)
@@ -280,42 +310,48 @@ class LatentPlanner:
         prior_cache = self.prior.new_cache() if config.use_cache else None
         decoder_cache = self.vqvae.new_decoder_cache() if config.use_cache else None
         env_index = torch.arange(n_envs, device=device)
-        rows_env = env_index  # env of every row of the prior's batch
-        sequences = torch.zeros(n_envs, 0, dtype=torch.long, device=device)  # prior rows' code sequences
+        rows_env = env_index  # env of every row of the beam
+        sequences = torch.zeros(n_envs, 0, dtype=torch.long, device=device)  # rows' code sequences
+        row_id, id_row = env_index, env_index  # every row's sequence id; one row per id, in id order
         row_log_prob = torch.zeros(n_envs, device=device)
         row_ret = row_alive = row_typical = None
-        # per step: the candidates' decoder features, their parent rows and the candidates kept as next rows
+        # per step: the distinct candidates' decoder features, every candidate's id and parent row, the kept candidates
         features: list[torch.Tensor] = []
+        ids: list[torch.Tensor] = []
         parents: list[torch.Tensor] = []
         kept: list[torch.Tensor] = []
+        candidates: list[tuple[int, int]] = []
         for t in range(n_codes):
-            log_probs = self._prior_log_probs(prior_observation[rows_env], sequences, prior_cache)
+            padded = _pad_to_bucket(id_row)
+            log_probs = self._prior_log_probs(prior_observation[rows_env[padded]], sequences[padded], prior_cache)[row_id]
             count = first if t == 0 else expansion
             sampling = torch.zeros_like(log_probs) if config.planner == "uniform" else log_probs
             rows = sampling.shape[0]
             codes = sample_codes(
                 sampling.view(n_envs, rows // n_envs, -1), count, generators, config.without_replacement and count > 1
-            ).reshape(rows, count)
+            ).reshape(-1)
             # candidates: every row extended by each of its sampled codes, row-major
             parent = torch.arange(rows, device=device).repeat_interleave(count)
-            cand_seq = torch.cat([sequences[parent], codes.reshape(-1, 1)], dim=1)
-            cand_log_prob = (row_log_prob[:, None] + log_probs.gather(1, codes)).reshape(-1)
+            cand_seq = torch.cat([sequences[parent], codes[:, None]], dim=1)
+            cand_log_prob = row_log_prob[parent] + log_probs[parent, codes]
             cand_typical = self._typical_log_prob(log_probs, parent, row_typical)
             cand_env = rows_env[parent]
-            branched = decoder_cache is not None and t > 0 and count > 1
-            if branched:
-                assert decoder_cache is not None
-                decoder_cache.branch(count)  # the candidates attend to their parent's cache without copying it
-            elif decoder_cache is not None and t > 0:
-                decoder_cache.reorder(parent)
+            key = row_id[parent] * vocabulary + codes if config.deduplicate else torch.arange(len(parent), device=device)
+            distinct, cand_id = torch.unique(key, return_inverse=True)
+            id_cand = _pad_to_bucket(_first_of_each(cand_id, len(distinct)))
             if decoder_cache is not None:
-                step_features = self._decoder_features(mixing, codes.reshape(-1, 1), cand_env, decoder_cache)
+                if t > 0:
+                    decoder_cache.reorder(row_id[parent[id_cand]])  # one cache entry per distinct candidate
+                step_features = self._decoder_features(mixing, codes[id_cand, None], cand_env[id_cand], decoder_cache)
             else:
-                step_features = self._decoder_features(mixing, cand_seq, cand_env, None)[:, -latent_step:]
+                step_features = self._decoder_features(mixing, cand_seq[id_cand], cand_env[id_cand], None)
+                step_features = step_features[:, -latent_step:]
             features.append(step_features)
+            ids.append(cand_id)
+            candidates.append((len(distinct), len(key)))
             parents.append(parent)
             cand_ret, cand_alive, value = self._accumulate(
-                self._objective_columns(step_features), t, step_discounts, parent, row_ret, row_alive
+                self._objective_columns(step_features)[cand_id], t, step_discounts, parent, row_ret, row_alive
             )
             predicted = cand_ret + discount ** ((t + 1) * latent_step) * value * cand_alive
             threshold = self._ood_threshold(t, n_codes, log_beta, cand_typical)
@@ -327,13 +363,15 @@ class LatentPlanner:
             keep = per_env.topk(min(beam, per_env.shape[1]), dim=1).indices
             selected = (keep + env_index[:, None] * per_env.shape[1]).reshape(-1)
             kept.append(selected)
+            # the kept candidates become the rows; their distinct sequences get the ids 0, 1, ... in candidate-id order
+            kept_ids, new_row_id = torch.unique(cand_id[selected], return_inverse=True)
+            new_id_row = _first_of_each(new_row_id, len(kept_ids))
             if prior_cache is not None:
-                prior_cache.reorder(parent[selected])
-            if branched:
-                assert decoder_cache is not None
-                decoder_cache.commit(selected)
-            elif decoder_cache is not None:
-                decoder_cache.reorder(selected)
+                # the prior has read the parents' codes, not the new ones yet: each new id takes its parent's entry
+                prior_cache.reorder(row_id[parent[selected[_pad_to_bucket(new_id_row)]]])
+            if decoder_cache is not None:
+                decoder_cache.reorder(kept_ids)  # the decoder has read the new codes: one entry per distinct candidate
+            row_id, id_row = new_row_id, new_id_row
             sequences, row_log_prob, rows_env = cand_seq[selected], cand_log_prob[selected], cand_env[selected]
             row_ret, row_alive = cand_ret[selected], cand_alive[selected]
             row_typical = cand_typical[selected] if cand_typical is not None else None
@@ -341,11 +379,11 @@ class LatentPlanner:
         # follow the best candidates' parents back to the first step
         chain, candidate = [], best
         for t in range(n_codes - 1, -1, -1):
-            chain.append(features[t][candidate])
+            chain.append(features[t][ids[t][candidate]])
             if t > 0:
                 candidate = kept[t - 1][parents[t][candidate]]
         trajectory = self._steps(torch.cat(chain[::-1], dim=1), observation)
-        return Plan(trajectory, cand_seq[best], objective[best], predicted[best], cand_log_prob[best])
+        return Plan(trajectory, cand_seq[best], objective[best], predicted[best], cand_log_prob[best], candidates)
 
     def _typical_log_prob(
         self, log_probs: torch.Tensor, parent: torch.Tensor, typical: torch.Tensor | None

@@ -48,19 +48,13 @@ class LatentPrior(nn.Module):
         :param previous_codes: code indices (B, m), or None for the start position only
         :param cache: key/value cache of the transformer
         """
-        return self.head(self.features(observation, previous_codes, cache))
-
-    def features(
-        self, observation: torch.Tensor, previous_codes: torch.Tensor | None, cache: KVCache | None = None
-    ) -> torch.Tensor:
-        """The transformer's output before the head (B, positions, width); arguments as for :meth:`logits`."""
         start = cache.length if cache is not None else 0
         parts = [self.start.expand(len(observation), -1, -1)] if start == 0 else []
         if previous_codes is not None and previous_codes.shape[1]:
             parts.append(self.code_embedding(previous_codes))
         x = torch.cat(parts, dim=1)
         x = x + self.state_embedding(observation)[:, None, :] + self.pos[:, start : start + x.shape[1]]
-        return self.transformer(x, cache)
+        return self.head(self.transformer(x, cache))
 
     def new_cache(self) -> KVCache:
         return self.transformer.new_cache(self.max_codes)
