@@ -1,0 +1,17 @@
+# TAP training A/B (issue: TAP's score), arm "column_loss": the reference implementation's loss weighting (one weighted mean over
+# all s, a, r, V columns, actions x5); everything else is the cpu profile. The base arm
+# is the committed cpu sweep's TAP runs (zoo_configs/sweeps/cpu_hopper_halfcheetah.yml, seeds 0 and 1: same profile,
+# same evaluation). benchmarks/results/tap_ablations/README.md has the study's plan and tables.
+#
+#   MINARI_DATASETS_PATH=$PWD/../shared/datasets sb3-tap sweep zoo_configs/sweeps/tap_training_ab/column_loss.yml --jobs 2
+name: tap_training_ab_column_loss
+log_folder: benchmarks/results/tap_ablations/training/column_loss
+profile: cpu
+seeds: [0, 1]
+datasets:
+  - sb3tap/hopper/medium-replay-v0
+  - sb3tap/halfcheetah/medium-replay-v0
+algos:
+  tap:
+    params:
+      loss_weighting: column
