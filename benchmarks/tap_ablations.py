@@ -47,7 +47,8 @@ def run_cell(run_path: Path, planning: dict[str, Any], episodes: int, seed: int)
     run = RunDir(run_path).require_run()
     args, config = run.args(), run.config()
     datasets = list(args["datasets"])
-    model = TAP.load(str(run.final_model(dataset_slug(datasets))), device="cpu")
+    # allow_pickle: the study's own run directories, some saved before the JSON model format existed
+    model = TAP.load(str(run.final_model(dataset_slug(datasets))), device="cpu", allow_pickle=True)
     if planning:
         model.set_planning(**planning)
     policy = model.policy

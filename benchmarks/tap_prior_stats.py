@@ -33,7 +33,8 @@ def run_stats(run_path: Path, n_states: int, seed: int) -> dict[str, float | str
 
     run = RunDir(run_path).require_run()
     datasets = list(run.args()["datasets"])
-    model = TAP.load(str(run.final_model(dataset_slug(datasets))), device="cpu")
+    # allow_pickle: the study's own run directories, some saved before the JSON model format existed
+    model = TAP.load(str(run.final_model(dataset_slug(datasets))), device="cpu", allow_pickle=True)
     policy, config = model.policy, model.planner_config
     episodes = load_episodes(datasets)
     rows = np.random.default_rng(seed).choice(episodes.observation_rows(), n_states, replace=False)

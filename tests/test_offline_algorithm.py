@@ -87,7 +87,7 @@ def test_save_never_stores_the_dataset_and_load_needs_none(tiny_dataset_id: str,
         members = set(archive.namelist())
     assert "_episodes" not in data and "_sampler" not in data and "observations" not in data
     saved = {"data", "policy.pth", "policy.optimizer.pth", "pytorch_variables.pth"}
-    assert members == saved | {"_stable_baselines3_version", "system_info.txt"}
+    assert members == saved | {"_stable_baselines3_version", "system_info.txt", "sb3_tap_format"}
     loaded = BC.load(tmp_path / "bc.zip")
     obs = np.zeros((3, 4), np.float32)
     np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])

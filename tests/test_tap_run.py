@@ -243,7 +243,7 @@ def test_env_with_other_spaces_than_the_dataset_is_rejected(tiny_dataset_id: str
 def test_loaded_model_rejects_env_with_other_spaces(tiny_dataset_id: str, tmp_path: Path) -> None:
     model = tiny_tap(tiny_dataset_id)
     model.save(tmp_path / "tap.zip")
-    with pytest.raises(ValueError, match="spaces do not match"):
+    with pytest.raises(ValueError, match="observation space of the env does not match the saved model"):
         TAP.load(tmp_path / "tap.zip", env=gym.make("Pendulum-v1"))
 
 

@@ -8,7 +8,9 @@ It is a :class:`stable_baselines3.common.base_class.BaseAlgorithm`, so SB3's log
   when something (e.g. ``EvalCallback``) asks for it;
 - ``learn(total_timesteps)`` counts gradient updates: one ``train_step`` per timestep, one callback ``on_step`` per
   update;
-- ``save()`` never stores the dataset, and ``load(path)`` needs none (pass ``dataset=`` to ``load`` to resume training).
+- ``save()`` never stores the dataset, and ``load(path)`` needs none (pass ``dataset=`` to ``load`` to resume training);
+  the file's ``data`` is JSON only and ``load`` runs no code from the file (:mod:`sb3_tap.common.model_files`);
+- a NaN or inf loss or gradient norm stops ``learn`` with a :class:`TrainingDivergedError`.
 
 A subclass supplies its networks (a policy class in ``policy_aliases``), ``_make_sampler`` (how the dataset becomes
 minibatches, and the normalisation fitted on it) and ``train_step(batch)``.
@@ -16,20 +18,33 @@ minibatches, and the normalisation fitted on it) and ``train_step(batch)``.
 
 from __future__ import annotations
 
+import io
+import math
+import pathlib
 import time
+import warnings
 from contextlib import AbstractContextManager, nullcontext
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar, NoReturn, TypeVar
 
 import numpy as np
 import torch
 from gymnasium import spaces
 from stable_baselines3.common import utils
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ProgressBarCallback
+from stable_baselines3.common.callbacks import (
+    BaseCallback,
+    CallbackList,
+    CheckpointCallback,
+    ProgressBarCallback,
+    StopTrainingOnMaxEpisodes,
+)
 from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.save_util import recursive_getattr, recursive_setattr
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env import VecEnv, unwrap_vec_normalize
 
+from sb3_tap.common.callbacks import list_checkpoints
+from sb3_tap.common.model_files import ModelFileError, data_to_safe_json, read_model_file, write_model_file
 from sb3_tap.common.policies import OfflinePolicy
 from sb3_tap.common.sampling import ArraySampler
 from sb3_tap.data import EpisodeData, load_episodes, recover_eval_env, resolve_datasets
@@ -63,6 +78,46 @@ def describe_spaces_mismatch(
     if not (np.allclose(exp_act.low, giv_act.low) and np.allclose(exp_act.high, giv_act.high)):
         return f"action bounds of {given_what} do not match {expected_what}: expected {exp_act}, given {giv_act}"
     return None
+
+
+def _callback_tree(callback: BaseCallback | None) -> list[BaseCallback]:
+    """``callback`` and every callback inside it (CallbackList entries, an EventCallback's child, EvalCallback's)."""
+    if callback is None:
+        return []
+    found = [callback]
+    for child in getattr(callback, "callbacks", None) or ():
+        found += _callback_tree(child)
+    for name in ("callback", "callback_on_new_best"):
+        child = getattr(callback, name, None)
+        if isinstance(child, BaseCallback) and child is not callback:
+            found += _callback_tree(child)
+    return found
+
+
+def _check_offline_callbacks(callback: BaseCallback | None) -> None:
+    """Refuse callbacks that count the training env's episodes: offline training steps no env, so none ends."""
+    for found in _callback_tree(callback):
+        if isinstance(found, StopTrainingOnMaxEpisodes):
+            raise ValueError(
+                "StopTrainingOnMaxEpisodes counts the episodes of the training env, and offline training has none "
+                "(learn counts gradient updates): expected a callback that works without episodes; give learn() the "
+                "number of updates, or stop on evaluations with EvalCallback(callback_on_new_best="
+                "StopTrainingOnRewardThreshold(...)) or EvalCallback(callback_after_eval="
+                "StopTrainingOnNoModelImprovement(...))"
+            )
+
+
+class TrainingDivergedError(RuntimeError):
+    """A loss or gradient norm became NaN or inf during ``learn``."""
+
+
+def _last_checkpoint(callback: BaseCallback | None) -> str | None:
+    """The newest checkpoint a ``CheckpointCallback`` in ``callback`` has written, or None."""
+    found: list[tuple[int, str]] = []
+    for child in _callback_tree(callback):
+        if isinstance(child, CheckpointCallback):
+            found += list_checkpoints(child.save_path, child.name_prefix)
+    return max(found)[1] if found else None
 
 
 class OfflineAlgorithm(BaseAlgorithm):
@@ -207,6 +262,17 @@ class OfflineAlgorithm(BaseAlgorithm):
         self.set_random_seed(self.seed)
         self.policy = self._make_policy().to(self.device)
 
+    def set_random_seed(self, seed: int | None = None) -> None:
+        """SB3's seeding (python, numpy, torch, the action space), and the policy's own random streams (TAP's stochastic
+        planner), so that predictions after ``set_random_seed(s)`` repeat as SB3's algorithms' do.
+
+        :param seed: the seed (None: nothing is reseeded)
+        """
+        super().set_random_seed(seed)
+        policy = getattr(self, "policy", None)
+        if seed is not None and isinstance(policy, OfflinePolicy):
+            policy.reseed(seed)
+
     def autocast(self) -> AbstractContextManager:
         """``torch.autocast`` to bfloat16 when ``mixed_precision`` is on, else a no-op context."""
         if not self.mixed_precision:
@@ -214,18 +280,39 @@ class OfflineAlgorithm(BaseAlgorithm):
         return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16)
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_episodes", "_sampler", "_generator"]
+        # lr_schedule is rebuilt from learning_rate when the model is set up on load.
+        return [*super()._excluded_save_params(), "_episodes", "_sampler", "_generator", "lr_schedule"]
 
     def save(self, path: Any, exclude: Any = None, include: Any = None) -> None:
-        """SB3's ``save``, with the random states training goes on from (minibatch draws, dropout and noise), so that
-        ``load`` + ``learn(..., reset_num_timesteps=False)`` continues exactly where an uninterrupted run would be."""
+        """Save the model to a zip in SB3's layout, with a ``data`` member that loads without running code.
+
+        Besides SB3's attributes, the random states training goes on from (minibatch draws, dropout and noise) are saved,
+        so that ``load`` + ``learn(..., reset_num_timesteps=False)`` continues exactly where an uninterrupted run would
+        be. Every attribute is written as JSON (see :mod:`sb3_tap.common.model_files`), none pickled.
+
+        :param path: destination (``.zip`` appended when missing) or an open binary file
+        :param exclude: further attribute names to leave out
+        :param include: attribute names to save although excluded by default
+        :raises TypeError: for an attribute that only pickling could store (name it in ``exclude``)
+        """
         generator = self._generator
         self._saved_generator_state: torch.Tensor | None = generator.get_state() if generator is not None else None
         self._saved_torch_rng_state: torch.Tensor | None = torch.get_rng_state()
         cuda = torch.cuda.is_initialized()
         self._saved_cuda_rng_states: list[torch.Tensor] | None = torch.cuda.get_rng_state_all() if cuda else None
         try:
-            super().save(path, exclude, include)
+            # What SB3's save stores (its attributes less the exclusions and the torch modules), written without pickle.
+            data = self.__dict__.copy()
+            excluded = set(exclude or ()).union(self._excluded_save_params())
+            if include is not None:
+                excluded = excluded.difference(include)
+            state_dict_names, variable_names = self._get_torch_save_params()
+            excluded.update(name.split(".")[0] for name in [*state_dict_names, *variable_names])
+            for name in excluded:
+                data.pop(name, None)
+            variables = {name: recursive_getattr(self, name) for name in variable_names}
+            data_json = data_to_safe_json(data)
+            write_model_file(path, data_json, self.get_parameters(), variables)
         finally:
             self._saved_torch_rng_state = self._saved_cuda_rng_states = None
             self._saved_generator_state = None
@@ -246,6 +333,9 @@ class OfflineAlgorithm(BaseAlgorithm):
         return ["policy", *(f"policy.{name}" for name in optimizers)], []
 
     def _init_callback(self, callback: MaybeCallback, progress_bar: bool = False) -> BaseCallback:
+        # checked before SB3 initialises them: StopTrainingOnMaxEpisodes's own set-up already reads the training env
+        for given in callback if isinstance(callback, list) else [callback]:
+            _check_offline_callbacks(given)
         callback = super()._init_callback(callback, progress_bar=False)
         if progress_bar:
             callback = CallbackList([callback, GradientStepProgressBar()])
@@ -280,6 +370,14 @@ class OfflineAlgorithm(BaseAlgorithm):
                 )
             self._sampler = self._make_sampler(self._episodes)
             self._normalization_fitted = True
+            n_samples = len(self._sampler)
+            if self.batch_size > n_samples:
+                unit = "windows" if self._sampler.starts is not None else "transitions"
+                warnings.warn(
+                    f"batch_size={self.batch_size} is larger than the dataset's {n_samples} {unit}: every minibatch draws "
+                    f"the same samples several times (with replacement); expected batch_size <= {n_samples}",
+                    stacklevel=3,
+                )
         if self._generator is None:
             self._generator = torch.Generator(device=self.device)
             saved = getattr(self, "_saved_generator_state", None)
@@ -319,6 +417,7 @@ class OfflineAlgorithm(BaseAlgorithm):
         :param tb_log_name: tensorboard run name (default: the class name)
         :param reset_num_timesteps: start counting from zero (False continues a previous ``learn``)
         :param progress_bar: show a progress bar over the updates
+        :raises TrainingDivergedError: at the first update whose loss or gradient norm is NaN or inf
         """
         if total_timesteps < 0:
             raise ValueError(f"total_timesteps must be >= 0, got {total_timesteps}")
@@ -332,7 +431,16 @@ class OfflineAlgorithm(BaseAlgorithm):
         while self.num_timesteps < total_timesteps:
             self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
             self.policy.set_training_mode(True)
-            metrics = self.train_step(self._next_batch())
+            batch = self._next_batch()
+            try:
+                metrics = self.train_step(batch)
+            except (ValueError, RuntimeError) as error:
+                # e.g. torch.distributions refusing NaN parameters before any loss exists
+                if not self._non_finite_inputs(batch):
+                    raise
+                message = (str(error).strip().splitlines() or [""])[0][:200]
+                self._diverged(f"the update failed on NaN or inf values ({type(error).__name__}: {message})", callback)
+            self._check_finite(metrics, callback)
             for name, value in metrics.items():
                 value = value.detach().float() if isinstance(value, torch.Tensor) else float(value)
                 sums[name] = sums[name] + value if name in sums else value
@@ -351,6 +459,47 @@ class OfflineAlgorithm(BaseAlgorithm):
             self._record_metrics(sums, n_since_dump, (self.num_timesteps - dump_step) / max(elapsed, 1e-9))
         callback.on_training_end()
         return self
+
+    def _check_finite(self, metrics: dict[str, torch.Tensor | float], callback: BaseCallback) -> None:
+        """Stop at the first update whose loss or gradient norm is NaN or inf (training on would only spread it).
+
+        The losses and gradient norms are the metrics named ``*loss*`` or ``*grad_norm*``; an algorithm that reports no
+        gradient norm has a non-finite gradient show up as a non-finite loss one update later (its weights then are).
+
+        :raises TrainingDivergedError: naming the metrics, the update and the last checkpoint of ``callback``
+        """
+        watched = {name: value for name, value in metrics.items() if "loss" in name or "grad_norm" in name}
+        if not watched:
+            return
+        tensors = {
+            name: value.detach().float().reshape(()) for name, value in watched.items() if isinstance(value, torch.Tensor)
+        }
+        finite = {name: math.isfinite(float(value)) for name, value in watched.items() if name not in tensors}
+        if tensors:  # one device synchronisation for all of them
+            finite.update(zip(tensors, torch.isfinite(torch.stack(list(tensors.values()))).tolist(), strict=True))
+        if all(finite.values()):
+            return
+        self._diverged(", ".join(f"{name} = {float(watched[name])}" for name in watched if not finite[name]), callback)
+
+    def _non_finite_inputs(self, batch: dict[str, torch.Tensor]) -> bool:
+        """Whether the minibatch or the policy's parameters hold NaN or inf (checked only after an update failed)."""
+        tensors = [*(value for value in batch.values() if value.is_floating_point()), *self.policy.parameters()]
+        return any(not bool(torch.isfinite(tensor).all()) for tensor in tensors)
+
+    def _diverged(self, what: str, callback: BaseCallback) -> NoReturn:
+        """Raise the error of a diverged update: ``what`` went wrong, at which update, and the checkpoint to go back to."""
+        update = self.num_timesteps + 1
+        checkpoint = _last_checkpoint(callback)
+        where = (
+            f"the last checkpoint is {checkpoint} (resume from it with {type(self).__name__}.load(path, dataset=...) and "
+            "learn(..., reset_num_timesteps=False), e.g. with a lower learning rate)"
+            if checkpoint
+            else "no checkpoint was saved (a CheckpointCallback keeps one to resume from)"
+        )
+        raise TrainingDivergedError(
+            f"training diverged at update {update}: {what} (expected finite losses and gradients); training stopped, "
+            f"the model's weights may hold the diverged update; {where}"
+        )
 
     def _record_metrics(self, sums: dict[str, torch.Tensor | float], count: int, updates_per_second: float) -> None:
         for name, total in sums.items():
@@ -371,26 +520,96 @@ class OfflineAlgorithm(BaseAlgorithm):
             f"{type(self).__name__} acts with a policy network and has no planning settings (given: {', '.join(changes)})"
         )
 
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        """Use ``env`` (wrapped like SB3 wraps envs) for evaluation, e.g. by ``EvalCallback``.
+
+        Its spaces are checked like the dataset's: same shapes and action bounds (a float64 env of the float32 dataset it
+        was recorded on fits); offline training never steps it, so any number of envs may be given.
+
+        :param env: env, VecEnv or env id
+        :param force_reset: kept for SB3's signature (offline training never resets the env)
+        :raises ValueError: when the env's spaces differ from the model's
+        """
+        env = self._wrap_env(env, self.verbose)
+        message = describe_spaces_mismatch(
+            (self.observation_space, self.action_space), (env.observation_space, env.action_space), "the model", "the env"
+        )
+        if message:
+            raise ValueError(message)
+        self._vec_normalize_env = unwrap_vec_normalize(env)
+        if force_reset:
+            self._last_obs = None
+        self.env, self.n_envs = env, env.num_envs
+
     @classmethod
     def load(  # type: ignore[override]
         cls: type[SelfOfflineAlgorithm],
-        path: str,
+        path: str | pathlib.Path | io.BufferedIOBase,
         env: GymEnv | None = None,
         device: torch.device | str = "auto",
         custom_objects: dict[str, Any] | None = None,
         print_system_info: bool = False,
         force_reset: bool = True,
         dataset: DatasetLike | None = None,
+        allow_pickle: bool = False,
         **kwargs: Any,
     ) -> SelfOfflineAlgorithm:
         """Load a saved model; no dataset is needed to predict. Pass ``dataset=`` to continue training.
 
+        The file's ``data`` is read as JSON only and its tensors with ``torch.load(weights_only=True)``: loading runs no
+        code from the file (see :mod:`sb3_tap.common.model_files`). Files in SB3's pickling format (saved by SB3 or by
+        earlier versions of this package) are refused unless ``allow_pickle=True``.
+
         Planning settings among ``kwargs`` (the names in ``planning_settings``, e.g. ``TAP.load(path, beam_width=128)``)
         go through :meth:`set_planning`, checked like it checks them; the other ``kwargs`` overwrite saved attributes
         as in SB3.
+
+        :param path: the model file (``.zip`` tried when missing) or an open binary file
+        :param env: evaluation env; its spaces must match the model's (shapes and action bounds, any float dtype)
+        :param device: where the networks go
+        :param custom_objects: attribute name -> value used instead of the stored one (as in SB3)
+        :param print_system_info: print the system info the file was saved with
+        :param force_reset: kept for SB3's signature
+        :param dataset: the dataset to continue training on
+        :param allow_pickle: unpickle SB3's pickled entries: this runs code stored in the file, only for files you trust
+        :param kwargs: planning settings, or attributes to overwrite
+        :raises UnsafeModelFileError: for a file with pickled entries, without ``allow_pickle``
+        :raises ModelFileError: for a truncated file or one that is not a model
         """
         planning = {name: kwargs.pop(name) for name in list(kwargs) if name in cls.planning_settings}
-        model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
+        if print_system_info:
+            print("== CURRENT SYSTEM INFO ==")
+            utils.get_system_info()
+        data, params, pytorch_variables = read_model_file(path, device, allow_pickle, custom_objects, print_system_info)
+        missing = [name for name in ("policy_class", "observation_space", "action_space") if name not in data]
+        if missing:
+            raise ModelFileError(f"{path}: the model file has no {', '.join(missing)}; it was not saved by a model")
+        data.get("policy_kwargs", {}).pop("device", None)
+        if "policy_kwargs" in kwargs and kwargs["policy_kwargs"] != data.get("policy_kwargs"):
+            raise ValueError(
+                f"policy_kwargs given to load differ from the saved ones: saved {data.get('policy_kwargs')}, "
+                f"given {kwargs['policy_kwargs']}"
+            )
+        if env is not None:
+            env = cls._wrap_env(env, data.get("verbose", 0))
+            message = describe_spaces_mismatch(
+                (data["observation_space"], data["action_space"]),
+                (env.observation_space, env.action_space),
+                "the saved model",
+                "the env",
+            )
+            if message:
+                raise ValueError(message)
+            data["_last_obs"] = None
+            data["n_envs"] = env.num_envs
+        model = cls(policy=data["policy_class"], env=env, device=device, _init_setup_model=False)  # type: ignore[call-arg]
+        model.__dict__.update(data)
+        model.__dict__.update(kwargs)
+        model._setup_model()
+        model.set_parameters(params, exact_match=True, device=device)
+        for name, value in (pytorch_variables or {}).items():
+            if value is not None:  # as SB3: set .data, so that optimizers keep pointing at the same tensors
+                recursive_setattr(model, f"{name}.data", value.data)
         model._restore_rng_states()
         if planning:
             model.set_planning(**planning)

@@ -2,12 +2,19 @@
 
 from __future__ import annotations
 
-from typing import Any
+import pathlib
+import pickle
+from typing import Any, TypeVar
 
 import numpy as np
 import torch
 from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.utils import ConstantSchedule, get_device
+
+from sb3_tap.common.model_files import UnsafeModelFileError, data_to_safe_json, safe_json_to_data
+
+SelfOfflinePolicy = TypeVar("SelfOfflinePolicy", bound="OfflinePolicy")
 
 
 class OfflinePolicy(BasePolicy):
@@ -40,8 +47,58 @@ class OfflinePolicy(BasePolicy):
         data.pop("normalize_images", None)  # an argument of SB3's policies, not of this one
         # As in SB3's own policies: a policy saved and loaded on its own (``policy.save`` / ``Policy.load``) is for
         # acting, its optimizers get a zero learning rate; the algorithm's ``load`` restores training state.
-        data["lr_schedule"] = self._dummy_schedule
+        # (SB3's dummy schedule, as a schedule class: a function could only be stored by pickling it)
+        data["lr_schedule"] = ConstantSchedule(0.0)
         return data
+
+    def save(self, path: str | pathlib.Path) -> None:
+        """SB3's policy file (a torch file of the weights and the constructor arguments), with the arguments as JSON, so
+        that :meth:`load` reads it with ``torch.load(weights_only=True)``.
+
+        :param path: destination
+        """
+        data_json = data_to_safe_json(self._get_constructor_parameters())
+        torch.save({"state_dict": self.state_dict(), "data_json": data_json}, path)
+
+    @classmethod
+    def load(  # type: ignore[override]
+        cls: type[SelfOfflinePolicy], path: str | pathlib.Path, device: torch.device | str = "auto", allow_pickle: bool = False
+    ) -> SelfOfflinePolicy:
+        """Load a policy saved by :meth:`save`, running no code from the file.
+
+        :param path: the policy file
+        :param device: where the policy goes
+        :param allow_pickle: also read a file of SB3's ``policy.save`` (pickled arguments): this runs code stored in the
+            file, only for files you trust
+        :raises UnsafeModelFileError: for a file with pickled objects, without ``allow_pickle``
+        """
+        device = get_device(device)
+        try:
+            saved = torch.load(path, map_location=device, weights_only=True)
+        except pickle.UnpicklingError as error:
+            if not allow_pickle:
+                raise UnsafeModelFileError(
+                    f"{path} holds pickled Python objects (a policy file of SB3's policy.save or of an earlier sb3_tap): "
+                    "unpickling runs code stored in the file, so it is refused. To load it anyway, pass "
+                    f"{cls.__name__}.load(..., allow_pickle=True): only for files you trust"
+                ) from error
+            saved = torch.load(path, map_location=device, weights_only=False)
+        if not isinstance(saved, dict) or "state_dict" not in saved:
+            raise ValueError(f"{path} is not a policy file: expected a dict with 'state_dict', got {type(saved).__name__}")
+        if "data_json" in saved:
+            data = safe_json_to_data(saved["data_json"], str(path), allow_pickle)
+        else:
+            data = saved["data"]
+        model = cls(**data)
+        model.load_state_dict(saved["state_dict"])
+        model.to(device)
+        return model
+
+    def reseed(self, seed: int) -> None:
+        """Reseed the policy's own random streams, if it has any (the algorithm's ``set_random_seed`` calls this).
+
+        :param seed: the seed
+        """
 
     @property
     def obs_dim(self) -> int:
@@ -67,10 +124,21 @@ class OfflinePolicy(BasePolicy):
                 f"got a dict with keys {list(observation)};"
                 " wrap goal-conditioned envs with sb3_tap.wrappers.FlattenGoalObservation"
             )
-        array = np.asarray(observation)
+        shape = self.observation_space.shape
+        if isinstance(observation, tuple) and len(observation) == 2 and isinstance(observation[1], dict):
+            raise ValueError(
+                f"expected an observation of shape {shape} or (n_envs, *{shape}), got a tuple (observation, info): "
+                "what a gymnasium env's reset() returns; pass its observation (obs, info = env.reset(); model.predict(obs))"
+            )
+        try:
+            array = np.asarray(observation)
+        except ValueError as error:  # e.g. ragged nested sequences
+            raise ValueError(
+                f"expected an observation of shape {shape} or (n_envs, *{shape}), "
+                f"got a {type(observation).__name__} that is not a rectangular array ({error})"
+            ) from error
         if not (np.issubdtype(array.dtype, np.floating) or np.issubdtype(array.dtype, np.integer)):
             raise ValueError(f"expected a numeric observation (float32/float64), got dtype {array.dtype}")
-        shape = self.observation_space.shape
         if array.shape != shape and (array.ndim != len(shape) + 1 or array.shape[1:] != shape):
             raise ValueError(f"expected an observation of shape {shape} or (n_envs, *{shape}), got shape {array.shape}")
         if not np.all(np.isfinite(array)):

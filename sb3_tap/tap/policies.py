@@ -180,6 +180,13 @@ class TAPPolicy(OfflinePolicy):
         self._bf16_modules = None
         return super().load_state_dict(*args, **kwargs)
 
+    def reseed(self, seed: int) -> None:
+        """Restart the stochastic planning stream from ``seed`` (``TAP.set_random_seed``): the same seed, the same plans.
+
+        :param seed: the seed
+        """
+        self._random_generators = torch.Generator().manual_seed(int(seed))
+
     def start_episodes(self, envs: np.ndarray) -> None:
         """Restart the deterministic planning streams of these envs (their episodes start: decision numbers from 0)."""
         envs = np.asarray(envs, dtype=np.int64).reshape(-1)

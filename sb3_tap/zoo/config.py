@@ -410,10 +410,10 @@ def _activation(name: str) -> Any:
 
 
 def _linear_schedule(initial: float) -> Any:
-    def schedule(progress_remaining: float) -> float:
-        return progress_remaining * initial
+    """``initial * progress_remaining``, as SB3's ``LinearSchedule`` (a class, so that a model file stores it as JSON)."""
+    from stable_baselines3.common.utils import LinearSchedule
 
-    return schedule
+    return LinearSchedule(initial, 0.0, 1.0)
 
 
 def constructor_kwargs(hyperparams: dict[str, Any]) -> dict[str, Any]:

@@ -335,6 +335,7 @@ def train(options: TrainOptions) -> RunDir:
     import torch
 
     from sb3_tap.common.callbacks import save_atomically
+    from sb3_tap.common.offline_algorithm import TrainingDivergedError
 
     if options.threads > 0:
         torch.set_num_threads(options.threads)
@@ -359,14 +360,17 @@ def train(options: TrainOptions) -> RunDir:
         print(f"{plan.algo} on {'+'.join(plan.datasets)} (seed {plan.seed}): {what}; run directory {run.path}")
     remaining = max(int(plan.hyperparams["n_timesteps"]) - int(model.num_timesteps), 0)
     start, start_updates = time.perf_counter(), int(model.num_timesteps)
-    model.learn(
-        remaining,
-        callback=callbacks,
-        log_interval=plan.hyperparams["log_interval"],
-        tb_log_name=plan.algo,
-        reset_num_timesteps=not resuming,
-        progress_bar=options.progress_bar,
-    )
+    try:
+        model.learn(
+            remaining,
+            callback=callbacks,
+            log_interval=plan.hyperparams["log_interval"],
+            tb_log_name=plan.algo,
+            reset_num_timesteps=not resuming,
+            progress_bar=options.progress_bar,
+        )
+    except TrainingDivergedError as error:  # no final model or result: the run stays resumable from its checkpoint
+        raise ZooError(f"{plan.algo} on {'+'.join(plan.datasets)} (seed {plan.seed}): {error}") from error
     wall = time.perf_counter() - start
     save_atomically(model, str(run.final_model(slug)))
     result = _result(plan, model, evaluation, wall, int(model.num_timesteps) - start_updates)

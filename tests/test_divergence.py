@@ -1,0 +1,91 @@
+"""Training that diverges: a NaN or inf loss or gradient stops learn() at once, naming the loss, the update and the last
+checkpoint."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+import torch
+
+from sb3_tap.baselines import BC, CQL, IQL, TD3BC
+from sb3_tap.common.callbacks import ResumableCheckpointCallback
+from sb3_tap.common.offline_algorithm import OfflineAlgorithm, TrainingDivergedError
+from sb3_tap.tap import TAP
+
+SMALL_BASELINE: dict[str, Any] = {"policy_kwargs": {"net_arch": [16]}, "batch_size": 16, "seed": 0}
+SETTINGS: dict[type[OfflineAlgorithm], dict[str, Any]] = {
+    TAP: dict(
+        policy_kwargs=dict(n_layer=1, n_head=2, n_embd=16, code_dim=8, n_codes=8, dropout=0.0),
+        batch_size=16,
+        sequence_length=6,
+        horizon=6,
+        beam_width=2,
+        expansion=2,
+        prior_start=100,
+        seed=0,
+    ),
+    BC: SMALL_BASELINE,
+    IQL: SMALL_BASELINE,
+    CQL: SMALL_BASELINE,
+    TD3BC: SMALL_BASELINE,
+}
+# what each reports first: a loss, or (the Gaussian actors refuse NaN parameters before a loss exists) the failure
+FIRST_PROBLEM = {
+    TAP: "train/vqvae_loss = nan",
+    BC: "train/actor_loss = nan",
+    IQL: "the update failed on NaN or inf values (ValueError: Expected parameter loc",
+    CQL: "the update failed on NaN or inf values (ValueError: Expected parameter loc",
+    TD3BC: "loss = nan",
+}
+
+
+def inject_nan_batch(monkeypatch: pytest.MonkeyPatch, model: OfflineAlgorithm, at_update: int) -> None:
+    """From update ``at_update`` (1-based) on, every minibatch is NaN (as a corrupt dataset row would make it)."""
+    next_batch = type(model)._next_batch
+
+    def poisoned(self: OfflineAlgorithm) -> dict[str, torch.Tensor]:
+        batch = next_batch(self)
+        if model.num_timesteps + 1 >= at_update:
+            batch = {
+                name: torch.full_like(value, float("nan")) if value.is_floating_point() else value
+                for name, value in batch.items()
+            }
+        return batch
+
+    monkeypatch.setattr(type(model), "_next_batch", poisoned)  # on the class: checkpoints save no function
+
+
+@pytest.mark.parametrize("algorithm", list(SETTINGS), ids=lambda cls: cls.__name__)
+def test_a_nan_batch_stops_training_naming_the_loss_the_update_and_the_checkpoint(
+    algorithm: type[OfflineAlgorithm], tiny_dataset_id: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    model = algorithm("MlpPolicy", tiny_dataset_id, **SETTINGS[algorithm])
+    inject_nan_batch(monkeypatch, model, at_update=7)
+    checkpoints = ResumableCheckpointCallback(3, str(tmp_path), "model")
+    with pytest.raises(TrainingDivergedError, match=r"training diverged at update 7: ") as error:
+        model.learn(20, callback=checkpoints, log_interval=0)
+    assert model.num_timesteps == 6  # stopped at once: the diverged update is not counted, none after it ran
+    assert str(tmp_path / "model_6_steps.zip") in str(error.value)
+    assert FIRST_PROBLEM[algorithm] in str(error.value)
+    # the checkpoint named is intact: training resumes from it
+    monkeypatch.undo()
+    resumed = algorithm.load(tmp_path / "model_6_steps.zip", dataset=tiny_dataset_id)
+    resumed.learn(2, log_interval=0, reset_num_timesteps=False)
+    assert all(torch.isfinite(p).all() for p in resumed.policy.parameters())
+
+
+def test_a_non_finite_gradient_norm_stops_training_without_a_checkpoint(tiny_dataset_id: str) -> None:
+    model = TAP("MlpPolicy", tiny_dataset_id, **SETTINGS[TAP])
+    train_step = model.train_step
+
+    def exploding(batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor | float]:
+        metrics = train_step(batch)
+        if model.num_timesteps == 2:
+            metrics["train/grad_norm"] = torch.tensor(float("inf"))
+        return metrics
+
+    model.train_step = exploding  # type: ignore[method-assign]
+    with pytest.raises(TrainingDivergedError, match=r"update 3: train/grad_norm = inf .*no checkpoint was saved"):
+        model.learn(10, log_interval=0)
