@@ -108,6 +108,15 @@ def test_train_then_evaluate(tiny_dataset_id: str, tmp_path: Path, capsys: pytes
     assert "--planning: unknown planning setting(s) beam; expected some of: horizon" in err
     assert "--planning item 'beam_width' is not key:value" in bad(capsys, [*argv, "--planning", "beam_width"])
 
+    # a model saved in SB3's pickling format (earlier versions) is refused unless --allow-pickle is given
+    from stable_baselines3.common.base_class import BaseAlgorithm
+
+    from sb3_tap.tap import TAP
+
+    BaseAlgorithm.save(TAP.load(run.best_model), run.best_model)
+    assert "--allow-pickle (only for files you trust)" in bad(capsys, argv)
+    assert main([*argv, "--allow-pickle", "--output", str(tmp_path / "old.json")]) == 0
+
     # rl-zoo numbering: the next run of the same algorithm and dataset gets the next index
     assert main(train_args(tiny_dataset_id, tmp_path, params=[*TINY_TAP, "n_timesteps:5", "eval_episodes:0"])) == 0
     assert RunDir(tmp_path / "tap" / f"{slug}_2").is_complete()

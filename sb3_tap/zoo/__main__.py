@@ -102,6 +102,10 @@ def _add_evaluate(subparsers: argparse._SubParsersAction) -> None:
         help="change planning settings of a TAP or TT model first, e.g. beam_width:128 ood_weight:100",
     )  # fmt: skip
     parser.add_argument("--output", help="report file (default: RUN_DIR/evaluation.json)")
+    parser.add_argument(
+        "--allow-pickle", action="store_true",
+        help="load a model saved in SB3's pickling format (runs code from the file: only for files you trust)",
+    )  # fmt: skip
     parser.set_defaults(handler=_run_evaluate)
 
 
@@ -121,6 +125,7 @@ def _run_evaluate(args: argparse.Namespace, argv: Sequence[str]) -> int:
         progress_bar=not args.no_progress,
         planning=parse_params(args.planning, option="--planning"),
         output=args.output,
+        allow_pickle=args.allow_pickle,
     )
     print(format_report(report))
     return 0

@@ -93,6 +93,7 @@ def evaluate(
     progress_bar: bool = True,
     planning: Mapping[str, Any] | None = None,
     output: str | None = None,
+    allow_pickle: bool = False,
 ) -> dict[str, Any]:
     """Evaluate the model of a run directory and write ``RUN_DIR/evaluation.json`` (or ``output``).
 
@@ -108,6 +109,8 @@ def evaluate(
     :param planning: planning settings to change before the episodes (planners only: TAP, TT; see their
         ``set_planning``), e.g. ``{"beam_width": 128}``; recorded in the report
     :param output: the report's file (default: ``RUN_DIR/evaluation.json``)
+    :param allow_pickle: load a model file in SB3's pickling format (saved before the JSON format): this runs code
+        stored in the file, only for files you trust
     :return: the report (also written to the file)
     """
     import torch
@@ -129,7 +132,12 @@ def evaluate(
         raise ZooError(f"--episodes and --n-envs must be >= 1, got {episodes} and {n_envs}")
     check_datasets(datasets)  # the env is recovered from the dataset's metadata
     model_file = _model_path(run, slug, which)
-    model = get_algo_class(str(args["algo"])).load(model_file, device=device)
+    from sb3_tap.common.model_files import UnsafeModelFileError
+
+    try:
+        model = get_algo_class(str(args["algo"])).load(model_file, device=device, allow_pickle=allow_pickle)
+    except UnsafeModelFileError as error:
+        raise ZooError(f"{error}; from the command line: --allow-pickle (only for files you trust)") from error
     if planning:
         try:
             model.set_planning(**planning)
