@@ -106,9 +106,10 @@ def table(name: str, settings: list[str], reports: dict[tuple[str, str], dict[st
         f"# TAP planning ablation: {name}",
         "",
         "Normalised score (D4RL x100), mean ± s.e. over all episodes of all trained runs of the dataset (runs x episodes",
-        "in brackets); each run's own mean below. Same env seeds for every setting and run. Command:",
+        "in brackets); each run's own mean below. Same env seeds for every setting and run. Commands (their processes",
+        "filled the table side by side; rerunning one skips the finished cells):",
         "",
-        f"    {command}",
+        *(f"    {line}" for line in command.splitlines()),
         "",
         "| setting | " + " | ".join(datasets) + " | mean over datasets |",
         "|---|" + "---|" * (len(datasets) + 1),
@@ -126,6 +127,25 @@ def table(name: str, settings: list[str], reports: dict[tuple[str, str], dict[st
         complete = len(means) == len(datasets)
         overall = f"{np.mean(means):.1f}" if complete else "—"
         lines.append(f"| {setting} | " + " | ".join(cells) + f" | {overall} |")
+    lines += [
+        "",
+        f"Paired differences to `{settings[0]}` (the same run and env seed in both arms), mean ± s.e. over the pairs:",
+        "",
+        "| setting | " + " | ".join(datasets) + " |",
+        "|---|" + "---|" * len(datasets),
+    ]
+    for setting in settings[1:]:
+        cells = []
+        for dataset in datasets:
+            base = {r["run"]: r["normalized_scores"] for r in by_dataset[dataset].get(settings[0], [])}
+            pairs = [
+                b - a
+                for report in by_dataset[dataset].get(setting, [])
+                if report["run"] in base
+                for a, b in zip(base[report["run"]], report["normalized_scores"], strict=True)
+            ]
+            cells.append(f"{_mean_se(pairs)} ({len(pairs)})" if pairs else "—")
+        lines.append(f"| {setting} | " + " | ".join(cells) + " |")
     lines += ["", "Per run (seed: mean score; latency per env in ms; wall in s):", ""]
     lines += ["| setting | " + " | ".join(datasets) + " |", "|---|" + "---|" * len(datasets)]
     for setting in settings:
@@ -165,6 +185,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0, help="env seed of the first episode (episode i: seed + i)")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--report-only", action="store_true", help="only rebuild table.md from the reports on disk")
     args = parser.parse_args()
     if not os.environ.get("MINARI_DATASETS_PATH"):
         parser.error("set MINARI_DATASETS_PATH (e.g. ../shared/datasets)")
@@ -183,6 +204,16 @@ def main() -> None:
             *args.settings,
         ]
     )
+    out.mkdir(parents=True, exist_ok=True)
+    commands_file = out / "commands.txt"
+    known = commands_file.read_text().splitlines() if commands_file.is_file() else []
+    if command not in known and not args.report_only:
+        commands_file.write_text("\n".join([*known, command]) + "\n")
+    command = commands_file.read_text().strip()
+    if args.report_only:
+        write_table(out, args.name, args.settings, command)
+        print((out / "table.md").read_text())
+        return
     runs = [Path(p) for p in args.runs]
     # settings in the outer loop: every arm gets all runs before the next arm starts (a partial study stays balanced)
     for setting in args.settings:

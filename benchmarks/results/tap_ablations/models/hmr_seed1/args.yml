@@ -1,0 +1,19 @@
+algo: tap
+datasets:
+- sb3tap/hopper/medium-replay-v0
+env: sb3tap/hopper/medium-replay-v0
+seed: 1
+profile: cpu
+tensorboard_log: null
+eval_freq: null
+eval_episodes: 0
+n_timesteps: null
+params: []
+log_folder: logs
+run_dir: benchmarks/results/tap_ablations/models/hmr_seed1
+resume: null
+config_dir: null
+device: cpu
+threads: 1
+verbose: 1
+progress_bar: false
