@@ -4,32 +4,19 @@ checkpoint."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import pytest
 import torch
+from tiny_models import tiny_settings
 
 from sb3_tap.baselines import BC, CQL, IQL, TD3BC
 from sb3_tap.common.callbacks import ResumableCheckpointCallback
 from sb3_tap.common.offline_algorithm import OfflineAlgorithm, TrainingDivergedError
 from sb3_tap.tap import TAP
 
-SMALL_BASELINE: dict[str, Any] = {"policy_kwargs": {"net_arch": [16]}, "batch_size": 16, "seed": 0}
-SETTINGS: dict[type[OfflineAlgorithm], dict[str, Any]] = {
-    TAP: dict(
-        policy_kwargs=dict(n_layer=1, n_head=2, n_embd=16, code_dim=8, n_codes=8, dropout=0.0),
-        batch_size=16,
-        sequence_length=6,
-        horizon=6,
-        beam_width=2,
-        expansion=2,
-        prior_start=100,
-        seed=0,
-    ),
-    BC: SMALL_BASELINE,
-    IQL: SMALL_BASELINE,
-    CQL: SMALL_BASELINE,
-    TD3BC: SMALL_BASELINE,
+# the prior stage starts late: the NaN batch meets the VQ-VAE stage
+SETTINGS = {
+    cls: tiny_settings(cls, prior_start=100) if cls is TAP else tiny_settings(cls) for cls in (TAP, BC, IQL, CQL, TD3BC)
 }
 # what each reports first: a loss, or (the Gaussian actors refuse NaN parameters before a loss exists) the failure
 FIRST_PROBLEM = {

@@ -17,9 +17,10 @@ import pytest
 import torch
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import BasePolicy
+from tiny_models import TINY_SETTINGS
 from torch import nn
 
-from sb3_tap.baselines import BC, CQL, IQL, TD3BC
+from sb3_tap.baselines import BC
 from sb3_tap.baselines.tt import TT
 from sb3_tap.common.model_files import ModelFileError, UnsafeModelFileError
 from sb3_tap.common.offline_algorithm import OfflineAlgorithm
@@ -28,27 +29,7 @@ from sb3_tap.tap import TAP
 from sb3_tap.zoo.config import load_yaml, parse_params
 from sb3_tap.zoo.errors import ZooError
 
-SMALL_BASELINE: dict[str, Any] = {"policy_kwargs": {"net_arch": [16, 16]}, "batch_size": 32, "seed": 0}
-SETTINGS: dict[type[OfflineAlgorithm], dict[str, Any]] = {
-    TAP: dict(
-        policy_kwargs=dict(n_layer=1, n_head=2, n_embd=16, code_dim=8, n_codes=8, dropout=0.0),
-        batch_size=16,
-        sequence_length=6,
-        horizon=6,
-        beam_width=2,
-        expansion=2,
-        seed=0,
-    ),
-    TT: dict(
-        policy_kwargs=dict(n_embd=8, n_layer=1, n_head=1, n_bins=8, sequence_length=3, max_context_transitions=2, horizon=2),
-        batch_size=16,
-        seed=0,
-    ),
-    BC: SMALL_BASELINE,
-    IQL: SMALL_BASELINE,
-    CQL: SMALL_BASELINE,
-    TD3BC: SMALL_BASELINE,
-}
+SETTINGS = TINY_SETTINGS
 ALGORITHMS = list(SETTINGS)
 
 

@@ -10,6 +10,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from stable_baselines3.common.callbacks import CallbackList, EvalCallback, StopTrainingOnMaxEpisodes
+from tiny_models import tiny_settings
 
 from sb3_tap.baselines import BC, IQL
 from sb3_tap.baselines.tt import TT
@@ -18,24 +19,7 @@ from sb3_tap.common.offline_algorithm import OfflineAlgorithm
 from sb3_tap.data import load_episodes
 from sb3_tap.tap import TAP
 
-SETTINGS: dict[type[OfflineAlgorithm], dict[str, Any]] = {
-    TAP: dict(
-        policy_kwargs=dict(n_layer=1, n_head=2, n_embd=16, code_dim=8, n_codes=8, dropout=0.0),
-        batch_size=16,
-        sequence_length=6,
-        horizon=6,
-        beam_width=2,
-        expansion=2,
-        seed=0,
-    ),
-    TT: dict(
-        policy_kwargs=dict(n_embd=8, n_layer=1, n_head=1, n_bins=8, sequence_length=3, max_context_transitions=2, horizon=2),
-        batch_size=16,
-        seed=0,
-    ),
-    BC: {"policy_kwargs": {"net_arch": [16]}, "batch_size": 32, "seed": 0},
-    IQL: {"policy_kwargs": {"net_arch": [16]}, "batch_size": 32, "seed": 0},
-}
+SETTINGS = {cls: tiny_settings(cls) for cls in (TAP, TT, BC, IQL)}
 
 
 def make(algorithm: type[OfflineAlgorithm], dataset_id: str, **kwargs: Any) -> OfflineAlgorithm:

@@ -1,0 +1,38 @@
+"""Constructor settings of tiny models of every algorithm, shared by the tests that run them all (seconds per model)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from sb3_tap.baselines import BC, CQL, IQL, TD3BC
+from sb3_tap.baselines.tt import TT
+from sb3_tap.common.offline_algorithm import OfflineAlgorithm
+from sb3_tap.tap import TAP
+
+SMALL_BASELINE: dict[str, Any] = {"policy_kwargs": {"net_arch": [16, 16]}, "batch_size": 32, "seed": 0}
+
+TINY_SETTINGS: dict[type[OfflineAlgorithm], dict[str, Any]] = {
+    TAP: dict(
+        policy_kwargs=dict(n_layer=1, n_head=2, n_embd=16, code_dim=8, n_codes=8, dropout=0.0),
+        batch_size=16,
+        sequence_length=6,
+        horizon=6,
+        beam_width=2,
+        expansion=2,
+        seed=0,
+    ),
+    TT: dict(
+        policy_kwargs=dict(n_embd=8, n_layer=1, n_head=1, n_bins=8, sequence_length=3, max_context_transitions=2, horizon=2),
+        batch_size=16,
+        seed=0,
+    ),
+    BC: SMALL_BASELINE,
+    IQL: SMALL_BASELINE,
+    CQL: SMALL_BASELINE,
+    TD3BC: SMALL_BASELINE,
+}
+
+
+def tiny_settings(algorithm: type[OfflineAlgorithm], **overrides: Any) -> dict[str, Any]:
+    """The tiny settings of ``algorithm`` with ``overrides`` on top."""
+    return {**TINY_SETTINGS[algorithm], **overrides}
