@@ -1,4 +1,4 @@
-"""The shared causal transformer: causality, key/value cache (append, reorder, branch/commit), attention paths, packing."""
+"""The shared causal transformer: causality, key/value cache (append, reorder), attention paths, packing."""
 
 from __future__ import annotations
 
@@ -53,39 +53,13 @@ def test_reorder_selects_and_repeats_sequences() -> None:
     assert torch.allclose(model(x[index, 4:], cache), model(x[index])[:, 4:], atol=1e-5)
 
 
-@torch.inference_mode()
-def test_branched_cache_equals_repeating_the_parents() -> None:
-    model = small_model()
-    parents, group, past, new = 3, 4, 3, 2
-    prefix = torch.randn(parents, past, 16)
-    children = torch.randn(parents * group, new, 16)
-    branched = model.new_cache()
-    model(prefix, branched)
-    branched.branch(group)
-    out = model(children, branched)
-    # reference: every child with its own copy of its parent's prefix
-    repeated = torch.cat([prefix.repeat_interleave(group, 0), children], dim=1)
-    assert torch.allclose(out, model(repeated)[:, past:], atol=1e-5)
-    keep = torch.tensor([5, 0, 11])
-    branched.commit(keep)
-    assert branched.length == past + new and branched.batch_size == 3
-    following = torch.randn(3, 1, 16)
-    expected = model(torch.cat([repeated[keep], following], dim=1))[:, -1:]
-    assert torch.allclose(model(following, branched), expected, atol=1e-5)
-
-
 def test_cache_misuse_is_refused() -> None:
     model = small_model(block_size=4)
     cache = model.new_cache()
     with torch.inference_mode():
-        with pytest.raises(ValueError, match="only a non-empty cache"):
-            cache.branch(2)
         model(torch.randn(2, 3, 16), cache)
         with pytest.raises(ValueError, match="exceeds block_size=4"):
             model(torch.randn(2, 2, 16), cache)
-        cache.branch(2)
-        with pytest.raises(RuntimeError, match="branched"):
-            cache.reorder(torch.tensor([0, 1]))
     with pytest.raises(ValueError, match=r"expected features of shape \(batch, time, 16\)"):
         model(torch.randn(2, 3, 8))
     with pytest.raises(ValueError, match="divisible"):

@@ -53,11 +53,7 @@ class KVCache:
     than gathering from a strided, preallocated buffer (measured, benchmarks/NOTES.md). In CPU inference they
     are stored in (at least) float32, which is what the attention computes in (see :func:`_cpu_inference_attention`).
 
-    A beam search that extends every cached sequence in several ways can :meth:`branch` the cache instead of repeating
-    it: the next forward's rows are then ``group_size`` children per cached sequence, which attend to their parent's
-    keys/values in place, and :meth:`commit` keeps the chosen children. That copies each surviving prefix once instead
-    of copying every prefix ``group_size`` times and then dropping most of the copies, and the children of one parent
-    share one attention matrix product.
+    A beam search re-lays the cache with :meth:`reorder` (one entry per sequence it keeps or extends).
 
     :param n_layer: number of layers to cache
     :param max_length: capacity in positions
@@ -68,11 +64,6 @@ class KVCache:
         self.values: list[torch.Tensor | None] = [None] * n_layer
         self.length = 0
         self.max_length = max_length
-        self.branched = False  # between branch() and commit()
-        self.group_size = 1
-        self._child_keys: list[torch.Tensor | None] = [None] * n_layer  # (children, time, heads, head_dim) views
-        self._child_values: list[torch.Tensor | None] = [None] * n_layer
-        self._branch_length = 0  # cached positions when the cache was branched
 
     @property
     def batch_size(self) -> int:
@@ -90,8 +81,6 @@ class KVCache:
 
     def append(self, layer: int, k: torch.Tensor, v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Store the new keys/values of ``layer`` after the cached ones; return all keys/values so far."""
-        if self.branched:
-            raise RuntimeError("the cache is branched: commit() the children before feeding more tokens")
         self._check_capacity(k.shape[2])
         past_k, past_v = self.keys[layer], self.values[layer]
         if past_k is not None and past_v is not None:
@@ -112,59 +101,8 @@ class KVCache:
 
         The batch size may change (``len(index)`` sequences afterwards).
         """
-        if self.branched:
-            raise RuntimeError("the cache is branched: use commit(index) to select children")
         self.keys = [None if k is None else k.index_select(0, index) for k in self.keys]
         self.values = [None if v is None else v.index_select(0, index) for v in self.values]
-
-    def branch(self, group_size: int) -> None:
-        """Let the next forward (one forward) extend each cached sequence in ``group_size`` ways without copying it.
-
-        Rows ``i * group_size`` to ``(i + 1) * group_size - 1`` of that forward continue cached sequence ``i``.
-        """
-        if self.length == 0 or self.keys[0] is None:
-            raise ValueError("only a non-empty cache can be branched")
-        if self.branched:
-            raise RuntimeError("the cache is already branched")
-        if group_size < 1:
-            raise ValueError(f"group_size must be positive, got {group_size}")
-        self.branched, self.group_size, self._branch_length = True, group_size, self.length
-
-    def append_children(self, layer: int, k: torch.Tensor, v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Hold a branched forward's new keys/values ``(children, time, heads, head_dim)`` of ``layer`` until commit.
-
-        :return: per parent, its cached keys/values followed by all its children's new ones, side by side:
-            ``(parents, heads, past + group_size * time, head_dim)`` (the mask of :func:`_attention_masks` with
-            ``group=group_size`` keeps every child to its own new positions)
-        """
-        if not self.branched or self.length != self._branch_length:
-            raise RuntimeError("append_children needs a freshly branched cache (one forward per branch)")
-        children, time, heads, head_dim = k.shape
-        parents, group = self.batch_size, self.group_size
-        if parents * group != children:
-            raise ValueError(f"expected {parents} * {group} rows for the branched cache, got {children}")
-        self._check_capacity(time)
-        self._child_keys[layer], self._child_values[layer] = k, v
-        past_k, past_v = self.keys[layer], self.values[layer]
-        assert past_k is not None and past_v is not None
-        grouped_k = k.reshape(parents, group * time, heads, head_dim).transpose(1, 2)
-        grouped_v = v.reshape(parents, group * time, heads, head_dim).transpose(1, 2)
-        return torch.cat([past_k, grouped_k], dim=2), torch.cat([past_v, grouped_v], dim=2)
-
-    def commit(self, index: torch.Tensor) -> None:
-        """End a branch: keep the children ``index`` (rows of the branched forward), each as its parent's cached
-        positions followed by its own new ones."""
-        if not self.branched:
-            raise RuntimeError("commit() needs a branched cache")
-        parents = torch.div(index, self.group_size, rounding_mode="floor")
-        for layer, (k, v) in enumerate(zip(self.keys, self.values, strict=True)):
-            child_k, child_v = self._child_keys[layer], self._child_values[layer]
-            assert k is not None and v is not None and child_k is not None and child_v is not None
-            self.keys[layer] = torch.cat([k.index_select(0, parents), child_k.index_select(0, index).transpose(1, 2)], 2)
-            self.values[layer] = torch.cat([v.index_select(0, parents), child_v.index_select(0, index).transpose(1, 2)], 2)
-        self.branched, self.group_size = False, 1
-        self._child_keys = [None] * len(self.keys)
-        self._child_values = [None] * len(self.values)
 
 
 # Above this many keys the fused CPU kernel is as fast as the plain matmuls for float32 inference (long
@@ -178,16 +116,11 @@ _SOFTMAX_MIN_KEYS = 16
 
 
 @functools.lru_cache(maxsize=512)
-def _attention_masks(queries: int, keys: int, group: int, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
-    """Causal masks for ``queries`` new positions after ``keys - queries`` cached ones: (allowed, additive float32).
-
-    With ``group > 1`` the queries and the new keys are ``group`` sequences of ``queries // group`` positions side by
-    side (a branched cache): each sees every cached position and its own new positions up to itself.
-    """
-    time, past = queries // group, keys - queries
-    child = torch.arange(queries, device=device) // time
-    position = torch.arange(queries, device=device) % time
-    own = (child[:, None] == child[None, :]) & (position[None, :] <= position[:, None])
+def _attention_masks(queries: int, keys: int, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    """Causal masks for ``queries`` new positions after ``keys - queries`` cached ones: (allowed, additive float32)."""
+    past = keys - queries
+    position = torch.arange(queries, device=device)
+    own = position[None, :] <= position[:, None]
     allowed = torch.cat([torch.ones(queries, past, dtype=torch.bool, device=device), own], dim=1)
     return allowed, torch.zeros(queries, keys, device=device).masked_fill_(~allowed, float("-inf"))
 
@@ -224,12 +157,10 @@ def _cpu_inference_attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, 
     return torch.bmm(weights, v).view(*batch, queries, head_dim)
 
 
-def _attention(
-    q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, dropout: float, causal: bool = True, group: int = 1
-) -> torch.Tensor:
+def _attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, dropout: float, causal: bool = True) -> torch.Tensor:
     """Scaled dot-product attention of ``q`` (..., queries, head_dim), the last of the ``keys`` positions of ``k``/``v``.
 
-    ``causal``: query i sees the positions up to its own (see :func:`_attention_masks` for ``group``); otherwise every
+    ``causal``: query i sees the positions up to its own (see :func:`_attention_masks`); otherwise every
     query sees every key. Returns float32 for CPU inference (the caller casts while merging heads), else ``q``'s dtype.
 
     On CUDA, for float32 training on CPU, and for float32 inference over long key sequences on CPU, this is the fused
@@ -239,8 +170,7 @@ def _attention(
     copies). Inference goes through :func:`_cpu_inference_attention`. Measured in benchmarks/NOTES.md.
     """
     queries, keys = q.shape[-2], k.shape[-2]
-    masked = causal and (queries > 1 or group > 1)
-    masks = _attention_masks(queries, keys, group, q.device) if masked else None
+    masks = _attention_masks(queries, keys, q.device) if causal and queries > 1 else None
     inference = not torch.is_grad_enabled() and dropout == 0.0
     fused_on_cpu = q.dtype == torch.float32 and (keys >= FUSED_MIN_KEYS if inference else FUSED_CPU_TRAINING)
     if q.device.type != "cpu" or fused_on_cpu:
@@ -274,17 +204,10 @@ class CausalSelfAttention(nn.Module):
         batch, time, width = x.shape
         dropout = self.dropout if self.training else 0.0
         qkv = self.qkv(x).view(batch, time, 3, self.n_head, self.head_dim)
-        if cache is not None and cache.branched:
-            # the children of one parent side by side: (parents, heads, group * time, head_dim) queries
-            group = cache.group_size
-            k, v = cache.append_children(layer, qkv[:, :, 1], qkv[:, :, 2])
-            q = qkv[:, :, 0].reshape(batch // group, group * time, self.n_head, self.head_dim).transpose(1, 2)
-            y = _attention(q, k, v, dropout, group=group)
-        else:
-            q, k, v = (qkv[:, :, i].transpose(1, 2) for i in range(3))  # (batch, heads, time, head_dim)
-            if cache is not None:
-                k, v = cache.append(layer, k, v)
-            y = _attention(q, k, v, dropout)
+        q, k, v = (qkv[:, :, i].transpose(1, 2) for i in range(3))  # (batch, heads, time, head_dim)
+        if cache is not None:
+            k, v = cache.append(layer, k, v)
+        y = _attention(q, k, v, dropout)
         # merge the heads (and cast back from float32 attention) in one copy
         y = _contiguous_as(y.transpose(1, 2), x.dtype).view(batch, time, width)
         return self.resid_dropout(self.proj(y))
