@@ -8,9 +8,10 @@ name: tap_training_ab_reference_rewards
 log_folder: benchmarks/results/tap_ablations/training/reference_rewards
 profile: cpu
 seeds: [0, 1]
+# Hopper only: halfcheetah medium-replay has no terminations (80 episodes, all time-limit truncations), so both options
+# leave its rewards and statistics unchanged and its runs would repeat the base arm.
 datasets:
   - sb3tap/hopper/medium-replay-v0
-  - sb3tap/halfcheetah/medium-replay-v0
 algos:
   tap:
     params:
