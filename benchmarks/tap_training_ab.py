@@ -1,0 +1,189 @@
+"""The training-side A/B of TAP's score study: one table over every arm's runs, scores and losses side by side.
+
+    python benchmarks/tap_training_ab.py            # reads the runs, writes the table and the losses CSV
+
+Arms are the sweep files in ``zoo_configs/sweeps/tap_training_ab/`` (each writes its runs under
+``benchmarks/results/tap_ablations/training/<arm>/``). The base arm is the committed cpu sweep's TAP runs
+(``benchmarks/results/sweeps/cpu_hopper_halfcheetah``: the same profile, seeds and evaluation); its training losses come
+from the planning study's models (``benchmarks/results/tap_ablations/models``), which are the same command and seeds
+retrained (their scores differ from the sweep's by the evaluation's env seeds only, see the study README).
+
+The losses are the training logger's values at the end of each stage (each a mean over the last ``log_interval``
+updates, dropout on): the VQ-VAE stage's total loss and the reconstruction error of actions, rewards and values
+(normalised units), the codebook's perplexity, and the prior's cross-entropy (nats per code). Event files are not
+committed, so the figures are written to ``training/losses.csv`` beside the table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).parent.parent
+ARMS = ROOT / "zoo_configs" / "sweeps" / "tap_training_ab"
+BASE_SWEEP = ROOT / "benchmarks" / "results" / "sweeps" / "cpu_hopper_halfcheetah" / "tap"
+BASE_MODELS = ROOT / "benchmarks" / "results" / "tap_ablations" / "models"
+OUT = ROOT / "benchmarks" / "results" / "tap_ablations" / "training"
+SHORT = {"sb3tap/hopper/medium-replay-v0": "hmr", "sb3tap/halfcheetah/medium-replay-v0": "hcmr"}
+VQVAE_TAGS = {
+    "vqvae_loss": "train/vqvae_loss",
+    "rec_action": "train/reconstruction_action",
+    "rec_reward": "train/reconstruction_reward",
+    "rec_value": "train/reconstruction_value",
+    "perplexity": "train/codebook_perplexity",
+}
+PRIOR_TAGS = {"prior_loss": "train/prior_loss"}
+LOSS_FIELDS = [*VQVAE_TAGS, *PRIOR_TAGS]
+NOTE = " ".join(
+    """
+Scores: D4RL-normalised, the final evaluation of each run (10 episodes); mean ± s.e. over seeds. Losses: the training
+logger's last values of each stage (normalised units; prior loss in nats per code), mean ± s.e. over seeds. The total
+VQ-VAE loss depends on the loss weighting (not comparable between `group` and `column`), and the reward error on the
+reward normalisation (not comparable with `reference_rewards`, whose reward std excludes the penalty). Base arm: the
+committed cpu sweep's runs (scores) and the planning study's retrained models of the same command and seeds (losses).
+Wall: training plus the final evaluation, two runs at a time on the 2 cores.
+""".split()
+)
+
+
+def slug(dataset: str) -> str:
+    return dataset.replace("/", "-")
+
+
+def last_scalars(run_dir: Path) -> dict[str, float]:
+    """The last logged value of each loss of a run (empty when the run has no event file)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    folders = sorted((run_dir / "tensorboard").glob("*/"))
+    values: dict[str, float] = {}
+    for folder in folders:  # a resumed run writes a second folder; later folders win
+        events = EventAccumulator(str(folder), size_guidance={"scalars": 0})
+        events.Reload()
+        tags = set(events.Tags()["scalars"])
+        for name, tag in {**VQVAE_TAGS, **PRIOR_TAGS}.items():
+            if tag in tags:
+                values[name] = events.Scalars(tag)[-1].value
+    return values
+
+
+def read_run(run_dir: Path, loss_dir: Path | None = None) -> dict | None:
+    """Score, wall and losses of a finished run (None while it is not finished)."""
+    result_file = run_dir / "result.json"
+    if not result_file.exists():
+        return None
+    result = json.loads(result_file.read_text())
+    row = {
+        "score": result["final"]["normalized_score"],
+        "episode_length": result["final"]["mean_ep_length"],
+        "wall_s": result.get("session_wall_s", float("nan")),
+        "updates": result.get("n_timesteps"),
+    }
+    losses = last_scalars(loss_dir or run_dir)
+    row.update({name: losses.get(name, float("nan")) for name in LOSS_FIELDS})
+    return row
+
+
+def arms() -> dict[str, dict]:
+    """Every arm: its sweep file's datasets, seeds and parameters, by arm name (the file's stem)."""
+    found = {}
+    for path in sorted(ARMS.glob("*.yml")):
+        sweep = yaml.safe_load(path.read_text())
+        found[path.stem] = {"datasets": sweep["datasets"], "seeds": sweep["seeds"], "params": sweep["algos"]["tap"]["params"]}
+    return found
+
+
+def collect() -> list[dict]:
+    """One row per finished run of the base arm and of every arm."""
+    rows = []
+    base_models = {
+        ("sb3tap/hopper/medium-replay-v0", 0): "hmr_seed0",
+        ("sb3tap/hopper/medium-replay-v0", 1): "hmr_seed1",
+        ("sb3tap/halfcheetah/medium-replay-v0", 0): "hcmr_seed0",
+        ("sb3tap/halfcheetah/medium-replay-v0", 1): "hcmr_seed1",
+    }
+    for (dataset, seed), model in base_models.items():
+        run = read_run(BASE_SWEEP / f"{slug(dataset)}_seed{seed}", BASE_MODELS / model)
+        if run is not None:
+            rows.append({"arm": "base", "dataset": dataset, "seed": seed, **run})
+    for arm, spec in arms().items():
+        for seed in spec["seeds"]:
+            for dataset in spec["datasets"]:
+                run = read_run(OUT / arm / "tap" / f"{slug(dataset)}_seed{seed}")
+                if run is not None:
+                    rows.append({"arm": arm, "dataset": dataset, "seed": seed, **run})
+    return rows
+
+
+def mean_se(values: list[float]) -> tuple[float, float]:
+    mean = sum(values) / len(values)
+    if len(values) < 2:
+        return mean, float("nan")
+    var = sum((v - mean) ** 2 for v in values) / (len(values) - 1)
+    return mean, math.sqrt(var / len(values))
+
+
+def fmt(mean: float, se: float, digits: int = 1) -> str:
+    if math.isnan(se):
+        return f"{mean:.{digits}f}"
+    return f"{mean:.{digits}f} ± {se:.{digits}f}"
+
+
+def table(rows: list[dict]) -> str:
+    spec = arms()
+    datasets = list(SHORT)
+    lines = [
+        "| arm | dataset | seeds: score | mean ± s.e. | vs base | wall (min) | VQ-VAE loss | action rec. | reward rec. "
+        "| value rec. | perplexity | prior loss |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    base_mean = {}
+    for arm in ["base", *spec]:
+        for dataset in datasets:
+            runs = sorted((r for r in rows if r["arm"] == arm and r["dataset"] == dataset), key=lambda r: r["seed"])
+            if not runs:
+                continue
+            scores = [r["score"] for r in runs]
+            mean, se = mean_se(scores)
+            if arm == "base":
+                base_mean[dataset] = mean
+            diff = f"{mean - base_mean[dataset]:+.1f}" if arm != "base" and dataset in base_mean else "—"
+            per_seed = ", ".join(f"{r['seed']}: {r['score']:.1f}" for r in runs)
+            losses = [fmt(*mean_se([r[name] for r in runs]), digits=2 if name != "perplexity" else 0) for name in LOSS_FIELDS]
+            wall = sum(r["wall_s"] for r in runs) / len(runs) / 60
+            cells = [arm, SHORT[dataset], per_seed, fmt(mean, se), diff, f"{wall:.0f}", *losses]
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.parse_args()
+    rows = collect()
+    OUT.mkdir(parents=True, exist_ok=True)
+    with open(OUT / "losses.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(
+            handle, fieldnames=["arm", "dataset", "seed", "score", "episode_length", "wall_s", "updates", *LOSS_FIELDS]
+        )
+        writer.writeheader()
+        writer.writerows(rows)
+    arm_lines = [f"- `{arm}`: {json.dumps(spec['params'])}" for arm, spec in arms().items()]
+    text = (
+        "## TAP training A/B (cpu profile otherwise; `python benchmarks/tap_training_ab.py` rebuilds this file)\n\n"
+        + table(rows)
+        + "\n\n"
+        + NOTE
+        + "\n\nArms (parameters on top of the cpu profile):\n"
+        + "\n".join(arm_lines)
+        + "\n"
+    )
+    (OUT / "table.md").write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
