@@ -7,6 +7,7 @@ import base64
 import json
 import pathlib
 import sys
+import warnings
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -112,6 +113,57 @@ def test_every_algorithm_round_trips_in_the_json_format(
         assert loaded.policy.planner == model.policy.planner and loaded.policy.planning_seed == 5
     else:
         assert loaded.reward_scale == model.reward_scale
+
+
+def optimizer_members(path: Path) -> list[str]:
+    with zipfile.ZipFile(path) as archive:
+        return sorted(name for name in archive.namelist() if "optimizer" in name)
+
+
+@pytest.mark.parametrize("algorithm", ALGORITHMS, ids=lambda cls: cls.__name__)
+def test_a_save_without_optimizer_state_acts_the_same_and_training_it_warns_once(
+    algorithm: type[OfflineAlgorithm], tiny_dataset_id: str, tmp_path: Path
+) -> None:
+    model = trained(algorithm, tiny_dataset_id)
+    observations = load_episodes(tiny_dataset_id).observations[:5]
+    actions, _ = model.predict(observations, deterministic=True)
+    model.save(tmp_path / "full.zip")
+    model.save(tmp_path / "deployable.zip", include_optimizer=False)
+    assert optimizer_members(tmp_path / "full.zip") and not optimizer_members(tmp_path / "deployable.zip")
+    assert (tmp_path / "deployable.zip").stat().st_size < (tmp_path / "full.zip").stat().st_size
+    assert not model._optimizer_state_missing  # saving leaves the model as it was
+
+    loaded = algorithm.load(tmp_path / "deployable.zip")
+    np.testing.assert_array_equal(loaded.predict(observations, deterministic=True)[0], actions)
+    for (name, a), b in zip(model.policy.state_dict().items(), loaded.policy.state_dict().values(), strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=0, msg=name)
+
+    # more training: the optimizers restart, and learn says so once
+    resumed = algorithm.load(tmp_path / "deployable.zip", dataset=tiny_dataset_id)
+    with pytest.warns(UserWarning, match=r"without optimizer state.*optimizers restart"):
+        resumed.learn(2, log_interval=0, reset_num_timesteps=False)
+    assert resumed.num_timesteps == 6
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        resumed.learn(1, log_interval=0, reset_num_timesteps=False)
+    assert not [w for w in caught if "optimizer" in str(w.message)]
+    # saved in full again, its optimizers' state is back and loading it warns of nothing
+    resumed.save(tmp_path / "again.zip")
+    assert optimizer_members(tmp_path / "again.zip") == optimizer_members(tmp_path / "full.zip")
+    assert not algorithm.load(tmp_path / "again.zip")._optimizer_state_missing
+
+
+def test_a_file_missing_optimizer_state_without_saying_so_is_named_incomplete(tiny_dataset_id: str, tmp_path: Path) -> None:
+    trained(BC, tiny_dataset_id).save(tmp_path / "model.zip")
+    with zipfile.ZipFile(tmp_path / "model.zip") as archive:
+        members = {name: archive.read(name) for name in archive.namelist() if name != "policy.optimizer.pth"}
+    with zipfile.ZipFile(tmp_path / "model.zip", "w") as archive:
+        for name, content in members.items():
+            archive.writestr(name, content)
+    with pytest.raises(ModelFileError, match=r"no state for the optimizer\(s\) policy.optimizer.*incomplete"):
+        BC.load(tmp_path / "model.zip")
+    with pytest.raises(TypeError, match="include_optimizer must be True or False, got 'no'"):
+        trained(BC, tiny_dataset_id).save(tmp_path / "other.zip", include_optimizer="no")  # type: ignore[arg-type]
 
 
 @pytest.mark.parametrize("algorithm", [BC, TAP], ids=lambda cls: cls.__name__)

@@ -10,6 +10,7 @@ It is a :class:`stable_baselines3.common.base_class.BaseAlgorithm`, so SB3's log
   update;
 - ``save()`` never stores the dataset, and ``load(path)`` needs none (pass ``dataset=`` to ``load`` to resume training);
   the file's ``data`` is JSON only and ``load`` runs no code from the file (:mod:`sb3_tap.common.model_files`);
+  ``save(path, include_optimizer=False)`` leaves the optimizers' state out (a deployable file, a third of the size);
 - a NaN or inf loss or gradient norm stops ``learn`` with a :class:`TrainingDivergedError`.
 
 A subclass supplies its networks (a policy class in ``policy_aliases``), ``_make_sampler`` (how the dataset becomes
@@ -181,6 +182,8 @@ class OfflineAlgorithm(BaseAlgorithm):
         self._sampler: ArraySampler | None = None
         self._generator: torch.Generator | None = None
         self._normalization_fitted = False
+        # loaded from a file saved with include_optimizer=False: the next learn() warns that the optimizers restart
+        self._optimizer_state_missing = False
         if dataset is not None:
             self.set_dataset(dataset)
         elif _init_setup_model and self.env is None:
@@ -283,18 +286,26 @@ class OfflineAlgorithm(BaseAlgorithm):
         # lr_schedule is rebuilt from learning_rate when the model is set up on load.
         return [*super()._excluded_save_params(), "_episodes", "_sampler", "_generator", "lr_schedule"]
 
-    def save(self, path: Any, exclude: Any = None, include: Any = None) -> None:
+    def save(self, path: Any, exclude: Any = None, include: Any = None, include_optimizer: bool = True) -> None:
         """Save the model to a zip in SB3's layout, with a ``data`` member that loads without running code.
 
         Besides SB3's attributes, the random states training goes on from (minibatch draws, dropout and noise) are saved,
         so that ``load`` + ``learn(..., reset_num_timesteps=False)`` continues exactly where an uninterrupted run would
         be. Every attribute is written as JSON (see :mod:`sb3_tap.common.model_files`), none pickled.
 
+        ``include_optimizer=False`` writes a deployable file: the same weights, normalisation and settings (it predicts
+        exactly as the full file does) without the optimizers' state (Adam's moments: most of a TAP file, e.g. 24 MB ->
+        8 MB at the cpu profile). It loads like any model file; training it further works, but the optimizers restart
+        from zero moments (``learn`` warns once), so the run does not continue exactly as an uninterrupted one.
+
         :param path: destination (``.zip`` appended when missing) or an open binary file
         :param exclude: further attribute names to leave out
         :param include: attribute names to save although excluded by default
+        :param include_optimizer: save the optimizers' state (False: a smaller file for acting, see above)
         :raises TypeError: for an attribute that only pickling could store (name it in ``exclude``)
         """
+        if not isinstance(include_optimizer, bool):
+            raise TypeError(f"include_optimizer must be True or False, got {include_optimizer!r}")
         generator = self._generator
         self._saved_generator_state: torch.Tensor | None = generator.get_state() if generator is not None else None
         self._saved_torch_rng_state: torch.Tensor | None = torch.get_rng_state()
@@ -311,8 +322,13 @@ class OfflineAlgorithm(BaseAlgorithm):
             for name in excluded:
                 data.pop(name, None)
             variables = {name: recursive_getattr(self, name) for name in variable_names}
+            params = self.get_parameters()
+            if not include_optimizer:
+                for name in self._optimizer_names():
+                    params.pop(name, None)
+                data["_optimizer_state_missing"] = True  # load() accepts the missing states, learn() warns
             data_json = data_to_safe_json(data)
-            write_model_file(path, data_json, self.get_parameters(), variables)
+            write_model_file(path, data_json, params, variables)
         finally:
             self._saved_torch_rng_state = self._saved_cuda_rng_states = None
             self._saved_generator_state = None
@@ -331,6 +347,11 @@ class OfflineAlgorithm(BaseAlgorithm):
         """The policy and every optimizer it holds, so that training resumes exactly after ``load``."""
         optimizers = sorted(name for name, value in vars(self.policy).items() if isinstance(value, torch.optim.Optimizer))
         return ["policy", *(f"policy.{name}" for name in optimizers)], []
+
+    def _optimizer_names(self) -> list[str]:
+        """The names of :meth:`_get_torch_save_params` that are optimizers (left out by ``include_optimizer=False``)."""
+        names = self._get_torch_save_params()[0]
+        return [name for name in names if isinstance(recursive_getattr(self, name), torch.optim.Optimizer)]
 
     def _init_callback(self, callback: MaybeCallback, progress_bar: bool = False) -> BaseCallback:
         # checked before SB3 initialises them: StopTrainingOnMaxEpisodes's own set-up already reads the training env
@@ -422,10 +443,20 @@ class OfflineAlgorithm(BaseAlgorithm):
         if total_timesteps < 0:
             raise ValueError(f"total_timesteps must be >= 0, got {total_timesteps}")
         self._training_sampler()  # build the data before the clock and the callbacks start
+        restarting = self._optimizer_state_missing and total_timesteps > 0
+        if restarting:
+            warnings.warn(
+                f"this {type(self).__name__} was loaded from a file saved without optimizer state "
+                "(save(..., include_optimizer=False)): the optimizers restart from scratch (zero Adam moments and step "
+                "counts), so training does not continue exactly as an uninterrupted run; resume from a full save "
+                "(a checkpoint) for that",
+                stacklevel=2,
+            )
         total_timesteps, callback = self._setup_learn(
             total_timesteps, callback, reset_num_timesteps, tb_log_name or type(self).__name__, progress_bar
         )
         callback.on_training_start(locals(), globals())
+        n_updates_at_start = self._n_updates
         sums: dict[str, torch.Tensor | float] = {}
         n_since_dump, dump_time, dump_step = 0, time.perf_counter(), self.num_timesteps
         while self.num_timesteps < total_timesteps:
@@ -457,6 +488,8 @@ class OfflineAlgorithm(BaseAlgorithm):
         if n_since_dump and log_interval > 0:
             elapsed = time.perf_counter() - dump_time
             self._record_metrics(sums, n_since_dump, (self.num_timesteps - dump_step) / max(elapsed, 1e-9))
+        if restarting and self._n_updates > n_updates_at_start:
+            self._optimizer_state_missing = False  # the optimizers have state again (saved by the next full save)
         callback.on_training_end()
         return self
 
@@ -558,7 +591,8 @@ class OfflineAlgorithm(BaseAlgorithm):
 
         The file's ``data`` is read as JSON only and its tensors with ``torch.load(weights_only=True)``: loading runs no
         code from the file (see :mod:`sb3_tap.common.model_files`). Files in SB3's pickling format (saved by SB3 or by
-        earlier versions of this package) are refused unless ``allow_pickle=True``.
+        earlier versions of this package) are refused unless ``allow_pickle=True``. A file saved with
+        ``include_optimizer=False`` loads the same way; its optimizers start fresh (``learn`` says so).
 
         Planning settings among ``kwargs`` (the names in ``planning_settings``, e.g. ``TAP.load(path, beam_width=128)``)
         go through :meth:`set_planning`, checked like it checks them; the other ``kwargs`` overwrite saved attributes
@@ -606,6 +640,18 @@ class OfflineAlgorithm(BaseAlgorithm):
         model.__dict__.update(data)
         model.__dict__.update(kwargs)
         model._setup_model()
+        missing_optimizers = [name for name in model._optimizer_names() if name not in params]
+        if missing_optimizers:
+            if not model._optimizer_state_missing:
+                raise ModelFileError(
+                    f"{path}: the model file has no state for the optimizer(s) {', '.join(missing_optimizers)} and does "
+                    "not say it was saved without them (expected the members "
+                    f"{', '.join(name + '.pth' for name in missing_optimizers)}, or a file of save(..., "
+                    "include_optimizer=False)); the file is incomplete"
+                )
+            # saved with include_optimizer=False: the fresh optimizers keep their (empty) state; every other object
+            # is still matched exactly
+            params = {**params, **{name: recursive_getattr(model, name).state_dict() for name in missing_optimizers}}
         model.set_parameters(params, exact_match=True, device=device)
         for name, value in (pytorch_variables or {}).items():
             if value is not None:  # as SB3: set .data, so that optimizers keep pointing at the same tensors
