@@ -24,3 +24,17 @@ profiles:
       eval_freq: 25000
       checkpoint_freq: 25000
       log_interval: 5000
+
+# What one run asks a Ray cluster for (sb3-tap sweep --backend ray, sb3-tap optimize --backend ray); `cuda:` is merged
+# on top with --device cuda. These are the built-in defaults, written out.
+resources:
+  num_cpus: 1
+  num_gpus: 0
+  cuda: {num_gpus: 1}
+
+# sb3-tap optimize --algo bc: the distributions of the searched hyper-parameters (zoo_configs/README.md). The base
+# values (and so the cpu profile's) lie inside, so a new study's trial 0 is the hand-set configuration.
+search_space:
+  learning_rate: {log_uniform: [1.0e-4, 3.0e-3]}
+  batch_size: {choice: [64, 128, 256, 512]}
+  policy_kwargs.net_arch: {choice: [[256, 256], [256, 256, 256], [512, 512]]}

@@ -52,3 +52,16 @@ profiles:
       eval_freq: 1200
       checkpoint_freq: 1200
       log_interval: 200
+
+# What one run asks a Ray cluster for (sb3-tap sweep --backend ray, sb3-tap optimize --backend ray); `cuda:` is merged
+# on top with --device cuda. These are the built-in defaults, written out.
+resources:
+  num_cpus: 1
+  num_gpus: 0
+  cuda: {num_gpus: 1}
+
+# sb3-tap optimize --algo cql (zoo_configs/README.md); the base values of every domain lie inside.
+search_space:
+  min_q_weight: {log_uniform: [1.0, 20.0]}
+  learning_rate: {log_uniform: [1.0e-4, 1.0e-3]}
+  actor_learning_rate: {log_uniform: [3.0e-5, 3.0e-4]}

@@ -48,3 +48,17 @@ profiles:
       eval_freq: 5000
       checkpoint_freq: 5000
       log_interval: 1000
+
+# What one run asks a Ray cluster for (sb3-tap sweep --backend ray, sb3-tap optimize --backend ray); `cuda:` is merged
+# on top with --device cuda. These are the built-in defaults, written out.
+resources:
+  num_cpus: 1
+  num_gpus: 0
+  cuda: {num_gpus: 1}
+
+# sb3-tap optimize --algo iql (zoo_configs/README.md); the base values of every domain lie inside.
+search_space:
+  learning_rate: {log_uniform: [1.0e-4, 1.0e-3]}
+  expectile: {uniform: [0.5, 0.95]}
+  temperature: {log_uniform: [0.5, 10.0]}
+  batch_size: {choice: [128, 256, 512]}

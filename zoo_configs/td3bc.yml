@@ -30,3 +30,17 @@ profiles:
       eval_freq: 8000
       checkpoint_freq: 8000
       log_interval: 2000
+
+# What one run asks a Ray cluster for (sb3-tap sweep --backend ray, sb3-tap optimize --backend ray); `cuda:` is merged
+# on top with --device cuda. These are the built-in defaults, written out.
+resources:
+  num_cpus: 1
+  num_gpus: 0
+  cuda: {num_gpus: 1}
+
+# sb3-tap optimize --algo td3bc (zoo_configs/README.md); the base values lie inside.
+search_space:
+  learning_rate: {log_uniform: [1.0e-4, 1.0e-3]}
+  alpha: {uniform: [1.0, 4.0]}
+  batch_size: {choice: [128, 256, 512]}
+  policy_kwargs.net_arch: {choice: [[256, 256], [256, 256, 256]]}

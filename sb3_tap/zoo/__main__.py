@@ -1,4 +1,4 @@
-"""The ``sb3-tap`` command line (also ``python -m sb3_tap.zoo``): train, evaluate, sweep, plot, collect, quickstart.
+"""The ``sb3-tap`` command line (also ``python -m sb3_tap.zoo``): train, evaluate, sweep, optimize, plot, collect, quickstart.
 
 Bad input (unknown algorithm / dataset / profile, a YAML key the algorithm does not take, a ``-params`` value that does
 not parse, a directory that is not a run, ...) prints one ``sb3-tap: error: ...`` line on stderr and exits with code 2.
@@ -19,6 +19,8 @@ EPILOG = """examples:
   sb3-tap train --resume logs/tap/sb3tap-hopper-medium-v0_1
   sb3-tap evaluate --path logs/tap/sb3tap-hopper-medium-v0_1 --episodes 10 --n-envs 10
   sb3-tap sweep zoo_configs/sweeps/cpu_hopper_halfcheetah.yml --jobs 2
+  sb3-tap sweep zoo_configs/sweeps/cpu_hopper_halfcheetah.yml --backend ray --address auto
+  sb3-tap optimize --algo bc --dataset sb3tap/hopper/medium-replay-v0 --profile cpu -n 20000 --n-trials 20
   sb3-tap plot --sweep zoo_configs/sweeps/cpu_hopper_halfcheetah.yml
   sb3-tap quickstart
 """
@@ -138,12 +140,28 @@ def _add_sweep(subparsers: argparse._SubParsersAction) -> None:
         description="Run (or resume) every run of a sweep file, then write results.csv and table.md.",
     )
     parser.add_argument("file", help="sweep YAML file (see zoo_configs/sweeps/)")
-    parser.add_argument("--jobs", type=int, default=1, help="runs in parallel (separate processes, one torch thread each)")
+    parser.add_argument(
+        "--jobs", type=int,
+        help="local: runs in parallel (separate processes, one torch thread each; default 1); "
+        "ray: at most this many runs at once (default: as many as the cluster holds)",
+    )  # fmt: skip
     parser.add_argument("--log-folder", help="override the sweep's log_folder")
     parser.add_argument("--report-only", action="store_true", help="only rebuild results.csv / table.md from finished runs")
     parser.add_argument("--dry-run", action="store_true", help="check the file and list the runs without training")
     parser.add_argument("--conf-dir", help="folder of the <algo>.yml files (default: zoo_configs)")
     parser.add_argument("--device", default="auto")
+    parser.add_argument(
+        "--backend", choices=("local", "ray"), default="local",
+        help="local: processes on this machine; ray: one Ray task per run, with the resources of the algorithm's YAML",
+    )  # fmt: skip
+    parser.add_argument(
+        "--address", help="--backend ray: the cluster (auto, HOST:PORT or ray://HOST:PORT; default: a local Ray instance)"
+    )
+    parser.add_argument(
+        "--copy-back", action="store_true",
+        help="--backend ray: train in a temporary folder on each worker and copy the run directory back "
+        "(for a log folder that is not on a shared filesystem)",
+    )  # fmt: skip
     parser.set_defaults(handler=_run_sweep)
 
 
@@ -158,8 +176,98 @@ def _run_sweep(args: argparse.Namespace, argv: Sequence[str]) -> int:
         dry_run=args.dry_run,
         config_dir=args.conf_dir,
         device=args.device,
+        backend=args.backend,
+        address=args.address,
+        copy_back=args.copy_back,
     )
-    return 1 if failures else 0
+    return failed_status(len(failures))
+
+
+def failed_status(failed: int) -> int:
+    """Exit status of a sweep: the number of failed runs, at most 100 (0: all finished).
+
+    :param failed: failed runs
+    """
+    return min(failed, 100)
+
+
+def _add_optimize(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "optimize",
+        help="hyper-parameter search with Optuna (the search_space: of the algorithm's YAML file)",
+        description="Tune an algorithm on a dataset: trials sample the YAML file's search_space:, train with the budget "
+        "flags, report their evaluations to the pruner; the study lives in Optuna's storage (resumable, shareable). "
+        "Writes logs/optimize/<algo>/<dataset>/: trials.csv, trials.md, best_profile.yml, conf/<algo>.yml, plots.",
+    )
+    parser.add_argument("--algo", required=True, help="tap, iql, cql, td3bc, bc or tt")
+    parser.add_argument("--dataset", nargs="+", action="extend", required=True, metavar="ID", help="Minari dataset id(s)")
+    parser.add_argument("--n-trials", type=int, default=20, help="the study's target of finished (complete or pruned) trials")
+    parser.add_argument("--storage", help="Optuna storage URL (default: sqlite:///<out>/study.db; any RDB URL works)")
+    parser.add_argument("--study-name", help="study name (default: <algo>-<dataset>)")
+    parser.add_argument("--sampler", choices=("tpe", "random"), default="tpe")
+    parser.add_argument("--pruner", choices=("median", "halving", "none"), default="median")
+    parser.add_argument(
+        "--n-startup-trials", type=int, default=10, help="random trials before TPE, finished trials before the median pruner"
+    )
+    parser.add_argument("--n-evaluations", type=int, help="evaluations per trial (default: from the config's eval_freq)")
+    parser.add_argument("--n-jobs", type=int, default=1, help="trials at once (local: worker processes; ray: worker tasks)")
+    parser.add_argument("--backend", choices=("local", "ray"), default="local")
+    parser.add_argument("--address", help="--backend ray: the cluster (auto, HOST:PORT or ray://HOST:PORT)")
+    parser.add_argument("--profile", help="budget profile of every trial (e.g. cpu)")
+    parser.add_argument("-n", "--n-timesteps", type=int, help="gradient updates of every trial")
+    parser.add_argument("--eval-episodes", type=int, help="episodes per evaluation")
+    parser.add_argument(
+        "-params", "--hyperparams", nargs="+", action="extend", default=[], metavar="KEY:VALUE",
+        help="fixed hyper-parameters of every trial (not searched)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--objective-last", type=int, default=1, metavar="K",
+        help="objective: mean normalised score of the last K evaluations (default 1: the final one)",
+    )  # fmt: skip
+    parser.add_argument("--seed", type=int, default=0, help="training seed of every trial (sampler: seed + worker)")
+    parser.add_argument("--log-folder", default="logs", help="outputs go to <log-folder>/optimize/<algo>/<dataset>/")
+    parser.add_argument("--conf-dir", help="folder of the <algo>.yml files (default: zoo_configs)")
+    parser.add_argument("--device", default="auto")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads per trial")
+    parser.add_argument("--no-base-trial", action="store_true", help="do not start a new study with the base configuration")
+    parser.add_argument("--profile-name", default="tuned", help="name of the best profile written")
+    parser.add_argument("--worker", type=int, help=argparse.SUPPRESS)
+    parser.set_defaults(handler=_run_optimize)
+
+
+def _run_optimize(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    from sb3_tap.zoo.optimize import OptimizeOptions, optimize
+
+    optimize(
+        OptimizeOptions(
+            algo=args.algo,
+            datasets=list(args.dataset),
+            n_trials=args.n_trials,
+            storage=args.storage,
+            study_name=args.study_name,
+            sampler=args.sampler,
+            pruner=args.pruner,
+            n_startup_trials=args.n_startup_trials,
+            n_evaluations=args.n_evaluations,
+            n_jobs=args.n_jobs,
+            backend=args.backend,
+            address=args.address,
+            profile=args.profile,
+            n_timesteps=args.n_timesteps,
+            eval_episodes=args.eval_episodes,
+            params=list(args.hyperparams),
+            objective_last=args.objective_last,
+            seed=args.seed,
+            log_folder=args.log_folder,
+            config_dir=args.conf_dir,
+            device=args.device,
+            threads=args.threads,
+            base_trial=not args.no_base_trial,
+            profile_name=args.profile_name,
+            worker=args.worker,
+        )
+    )
+    return 0
 
 
 def _add_plot(subparsers: argparse._SubParsersAction) -> None:
@@ -237,7 +345,7 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (_add_train, _add_evaluate, _add_sweep, _add_plot, _add_collect, _add_quickstart):
+    for add in (_add_train, _add_evaluate, _add_sweep, _add_optimize, _add_plot, _add_collect, _add_quickstart):
         add(subparsers)
     return parser
 

@@ -82,6 +82,11 @@ CLI_OWNED = {"dataset", "env", "seed", "tensorboard_log", "_init_setup_model"}
 PROFILES_KEY = "profiles"
 EXTENDS_KEY = "extends"
 DEFAULT_KEY = "default"
+#: Sections that hold no hyper-parameters of a run: ``search_space`` (``sb3-tap optimize``, top level) and
+#: ``resources`` (what a run asks Ray for, top level and in profiles); resolving skips them.
+SEARCH_SPACE_KEY = "search_space"
+RESOURCES_KEY = "resources"
+META_SECTIONS = (PROFILES_KEY, EXTENDS_KEY, SEARCH_SPACE_KEY, RESOURCES_KEY)
 
 
 def default_config_dir() -> Path:
@@ -167,7 +172,7 @@ def matching_sections(sections: dict[str, Any], dataset_ids: Sequence[str]) -> l
     targets = [*dataset_ids, combined] if len(dataset_ids) > 1 else list(dataset_ids)
     ranked: list[tuple[tuple[int, int, int], str]] = []
     for position, key in enumerate(sections):
-        if key in (PROFILES_KEY, EXTENDS_KEY):
+        if key in META_SECTIONS:
             continue
         if key == DEFAULT_KEY:
             ranked.append(((0, 0, position), key))
@@ -224,7 +229,7 @@ def _profile_chain(profiles: dict[str, Any], name: str, path: Path) -> list[tupl
             raise ZooError(f"profile {current!r} of {path} extends itself ({' -> '.join([*seen, current])})")
         seen.append(current)
         profile = check_mapping(profiles[current], f"profile {current!r} of {path}")
-        _check_section_keys(profile, f"profile {current!r} of {path}", allowed=(DEFAULT_KEY, EXTENDS_KEY))
+        _check_section_keys(profile, f"profile {current!r} of {path}", allowed=(DEFAULT_KEY, EXTENDS_KEY, RESOURCES_KEY))
         chain.insert(0, (current, profile))
         current = profile.get(EXTENDS_KEY)
     return chain
@@ -249,7 +254,7 @@ def resolve_hyperparams(
     algo = canonical_algo(algo)
     path = Path(config_dir or default_config_dir()) / f"{algo}.yml"
     content = check_mapping(load_yaml(path), str(path))
-    _check_section_keys(content, str(path), allowed=(DEFAULT_KEY, PROFILES_KEY))
+    _check_section_keys(content, str(path), allowed=(DEFAULT_KEY, PROFILES_KEY, SEARCH_SPACE_KEY, RESOURCES_KEY))
     layers: list[tuple[str, dict[str, Any]]] = []
     for key in matching_sections(content, dataset_ids):
         layers.append((f"{path.name}:{key}", check_mapping(content[key], f"{path}: {key!r}")))

@@ -19,7 +19,8 @@ Everything is checked before the first run starts (algorithms, datasets, every r
 ``result.json`` exists are skipped; unfinished ones resume from their checkpoints (see :mod:`sb3_tap.zoo.train`), so an
 interrupted sweep is continued by running the same command again. ``results.csv`` and ``table.md`` are rebuilt from the
 run directories after every finished run, so no result is lost to an interruption. With ``--jobs N`` the runs execute
-in N separate processes (one torch thread each, output in ``<log_folder>/logs/``).
+in N separate processes (one torch thread each, output in ``<log_folder>/logs/``). With ``--backend ray`` every run is
+a Ray task writing the same run directories (:mod:`sb3_tap.zoo.ray_sweep`).
 """
 
 from __future__ import annotations
@@ -382,27 +383,47 @@ def _run_parallel(sweep: Sweep, pending: list[SweepRun], jobs: int, config_dir: 
     return failures
 
 
+BACKENDS = ("local", "ray")
+
+
 def run_sweep(
     path: str | Path,
-    jobs: int = 1,
+    jobs: int | None = None,
     log_folder: str | None = None,
     report_only: bool = False,
     dry_run: bool = False,
     config_dir: str | None = None,
     device: str = "auto",
+    backend: str = "local",
+    address: str | None = None,
+    copy_back: bool = False,
 ) -> list[str]:
     """Run (or resume) a sweep and write its report; returns the failed runs (an empty list when all finished).
 
     :param path: sweep YAML file
-    :param jobs: runs in parallel (separate processes when > 1)
+    :param jobs: local backend: runs in parallel (separate processes when > 1; default 1); Ray backend: at most this
+        many runs submitted at once (default: as many as the cluster's resources hold)
     :param log_folder: override of the file's ``log_folder``
     :param report_only: only rebuild ``results.csv`` and ``table.md``
     :param dry_run: check everything and list the runs, train nothing
     :param config_dir: folder of the algorithms' YAML files
     :param device: torch device of the runs
+    :param backend: ``local`` (this machine's processes) or ``ray`` (one Ray task per run, see
+        :mod:`sb3_tap.zoo.ray_sweep`); both write the same run directories
+    :param address: Ray backend: the cluster (None: start a local instance; ``auto``; ``ray://HOST:PORT``)
+    :param copy_back: Ray backend: train in a temporary folder on the worker and copy the run directory back (for a
+        log folder that is not on a shared filesystem)
     """
-    if jobs < 1:
+    if backend not in BACKENDS:
+        raise ZooError(f"--backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if jobs is not None and jobs < 1:
         raise ZooError(f"--jobs must be >= 1, got {jobs}")
+    if backend == "local" and (address is not None or copy_back):
+        raise ZooError("--address and --copy-back are options of --backend ray")
+    if backend == "ray" and not (report_only or dry_run):
+        from sb3_tap.zoo.extras import require
+
+        require("ray")  # before the checks: a missing extra is the first thing to say
     sweep = load_sweep(path, log_folder)
     if not report_only:
         check_sweep(sweep, config_dir)
@@ -417,7 +438,11 @@ def run_sweep(
     print(f"sweep {sweep.name}: {len(sweep.runs)} runs, {len(sweep.runs) - len(pending)} already finished")
     failures: list[str] = []
     if pending and not report_only:
-        if jobs == 1:
+        if backend == "ray":
+            from sb3_tap.zoo.ray_sweep import run_on_ray
+
+            failures = run_on_ray(sweep, pending, config_dir, device, address, copy_back, max_in_flight=jobs)
+        elif jobs is None or jobs == 1:
             failures = _run_in_process(sweep, pending, config_dir, device)
         else:
             failures = _run_parallel(sweep, pending, jobs, config_dir, device)
@@ -426,6 +451,8 @@ def run_sweep(
     print(f"wrote {sweep.results_csv} and {sweep.table_md}")
     for failure in failures:
         print(f"FAILED: {failure}", file=sys.stderr)
+    if failures:
+        print(f"sweep {sweep.name}: {len(failures)} of {len(pending)} runs failed", file=sys.stderr)
     return failures
 
 
