@@ -213,6 +213,10 @@ class GaussianActor(nn.Module):
     def forward(self, observations: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
         batch_shape = observations.shape[:-1]
         mean, log_std = self.mean_log_std(observations.reshape(-1, observations.shape[-1]))
+        if not bool(torch.isfinite(mean).all() and torch.isfinite(log_std).all()):
+            # (observations far outside the data overflow the network) torch's Normal would refuse its parameters with
+            # an error about its internals: NaN actions instead, which the policy's predict refuses with a clear error
+            return torch.full_like(mean, float("nan")).view(*batch_shape, self.action_dim)
         actions = self.action_dist.actions_from_params(mean, log_std, deterministic=deterministic)
         if self.squash == "mean":
             actions = actions.clamp(-1.0, 1.0)

@@ -116,8 +116,11 @@ class OfflinePolicy(BasePolicy):
     def normalize_observation(self, observation: torch.Tensor) -> torch.Tensor:
         return (observation - self.obs_mean) / self.obs_std
 
-    def check_observation(self, observation: Any) -> None:
-        """Raise a ValueError naming expected and given when an observation cannot be planned on."""
+    def check_observation(self, observation: Any) -> np.ndarray:
+        """Raise a ValueError naming expected and given when an observation cannot be planned on.
+
+        :return: the observation as a float32 array (shape ``(S,)`` or ``(n_envs, S)``)
+        """
         if isinstance(observation, dict):
             raise ValueError(
                 f"expected a flat observation of shape {self.observation_space.shape}, "
@@ -137,12 +140,32 @@ class OfflinePolicy(BasePolicy):
                 f"expected an observation of shape {shape} or (n_envs, *{shape}), "
                 f"got a {type(observation).__name__} that is not a rectangular array ({error})"
             ) from error
-        if not (np.issubdtype(array.dtype, np.floating) or np.issubdtype(array.dtype, np.integer)):
+        if array.dtype.kind not in "fiu":  # floats and integers; not bools, complex numbers, times, strings, objects
             raise ValueError(f"expected a numeric observation (float32/float64), got dtype {array.dtype}")
         if array.shape != shape and (array.ndim != len(shape) + 1 or array.shape[1:] != shape):
             raise ValueError(f"expected an observation of shape {shape} or (n_envs, *{shape}), got shape {array.shape}")
         if not np.all(np.isfinite(array)):
-            raise ValueError(f"observation contains NaN or inf: {array}")
+            raise ValueError(f"expected finite observation values, got NaN or inf: {array}")
+        with np.errstate(over="ignore"):
+            converted = array.astype(np.float32)
+        if not np.all(np.isfinite(converted)):
+            limit = float(np.finfo(np.float32).max)
+            raise ValueError(f"expected observation values within float32's range (+-{limit:.4g}), got {array}")
+        return converted
+
+    def check_actions(self, actions: np.ndarray, observation: np.ndarray) -> np.ndarray:
+        """``actions`` when they are all finite, else a ValueError naming the observations' magnitude.
+
+        :param actions: the actions computed for ``observation``
+        :param observation: the (checked, float32) observations
+        """
+        if not np.all(np.isfinite(actions)):
+            raise ValueError(
+                "expected finite actions from the policy, got NaN or inf for observation values up to "
+                f"{float(np.abs(observation).max(initial=0.0)):.4g} in magnitude: observations this far outside the "
+                "training data (or non-finite weights) overflow the networks"
+            )
+        return actions
 
     def predict(
         self,
@@ -151,5 +174,12 @@ class OfflinePolicy(BasePolicy):
         episode_start: np.ndarray | None = None,
         deterministic: bool = False,
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
-        self.check_observation(observation)
-        return super().predict(np.asarray(observation, dtype=np.float32), state, episode_start, deterministic)
+        """SB3's ``predict`` on checked observations: one of shape ``(S,)`` or a batch ``(n_envs, S)`` of numbers (not
+        bools), finite and within float32's range; anything else, NaN and inf included, raises a ValueError naming what
+        was expected and what was given. An empty batch gives no actions; NaN actions (an observation so far outside the
+        data that the networks overflow) raise a ValueError too."""
+        obs = self.check_observation(observation)
+        if obs.ndim == 2 and len(obs) == 0:  # an empty batch: no actions (the planners need at least one observation)
+            return np.zeros((0, self.action_dim), dtype=self.action_space.dtype), state
+        actions, state = super().predict(obs, state, episode_start, deterministic)
+        return self.check_actions(actions, obs), state

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import fields, is_dataclass, replace
 from typing import Any, TypeVar
@@ -81,6 +82,22 @@ def check_setting_types(
             if not check(value):
                 allowed = f"{expected} or None" if name in optional else expected
                 raise ValueError(f"{name} must be {allowed}, got {value!r} ({type(value).__name__})")
+            # torch takes 64-bit integers (a larger one fails deep inside a search), and NaN is no setting
+            if is_integer(value) and not -(2**63) <= value < 2**63:
+                raise ValueError(f"{name} must be within int64's range [-2**63, 2**63), got {value!r}")
+            if is_number(value) and math.isnan(value):
+                raise ValueError(f"{name} must be {expected}, not NaN, got {value!r}")
+
+
+def check_seed(name: str, value: Any) -> None:
+    """Raise a ValueError naming the setting, what it takes and the value given, unless ``value`` is a seed torch's
+    generators take: an integer in [-2**63, 2**64) (not a bool, a float or a numeric string).
+
+    :param name: the setting's name
+    :param value: the value given
+    """
+    if not is_integer(value) or not -(2**63) <= value < 2**64:
+        raise ValueError(f"{name} must be an integer in [-2**63, 2**64), got {value!r} ({type(value).__name__})")
 
 
 def check_choice(name: str, value: Any, choices: Sequence[str]) -> None:

@@ -26,7 +26,7 @@ from sb3_tap.common.offline_algorithm import DatasetLike, OfflineAlgorithm
 from sb3_tap.common.policies import OfflinePolicy
 from sb3_tap.common.sampling import ArraySampler
 from sb3_tap.common.schedules import LR_SCHEDULES, check_warmup, stage_learning_rate, warmup_updates
-from sb3_tap.common.settings import check_choice, is_integer, is_number, replace_settings
+from sb3_tap.common.settings import check_choice, check_seed, is_integer, is_number, replace_settings
 from sb3_tap.data import EpisodeData, TrajectoryWindows, token_slices
 from sb3_tap.data.windows import REWARD_STATS, TERMINAL_REWARDS
 from sb3_tap.tap.planning import PlannerConfig
@@ -433,8 +433,9 @@ class TAP(OfflineAlgorithm):
             actions, state = self.policy.predict(observation, state, episode_start, deterministic)
             self._record_planning()
             return actions, state
-        self.policy.check_observation(observation)
-        obs = np.asarray(observation, dtype=np.float32)
+        obs = self.policy.check_observation(observation)
+        if obs.ndim == 2 and len(obs) == 0:  # an empty batch: no actions, and the plans of the envs are kept
+            return np.zeros((0, self.policy.action_dim), dtype=self.action_space.dtype), state
         single = obs.ndim == 1
         batch = obs[None] if single else obs
         n_envs = len(batch)
@@ -453,7 +454,10 @@ class TAP(OfflineAlgorithm):
         if len(rows):
             plan = self.policy.plan(torch.as_tensor(batch[rows], device=self.device), deterministic, envs=rows)
             planned = plan.trajectory[:, :, self.policy.obs_dim : self.policy.obs_dim + self.policy.action_dim]
-            self._plan_actions[rows] = planned.float().cpu().numpy()
+            planned_actions = planned.float().cpu().numpy()
+            # checked before anything is kept: the envs of a refused plan plan again at their next decision
+            self.policy.check_actions(planned_actions[:, : self.replan_every], batch[rows])
+            self._plan_actions[rows] = planned_actions
             self._plan_steps[rows] = 0
             self._record_planning()
         action = self._plan_actions[np.arange(n_envs), self._plan_steps]
@@ -479,6 +483,8 @@ class TAP(OfflineAlgorithm):
         config.validate(self.latent_step, self.policy.prior.n_codes, self.sequence_length)
         replan_every = changes.get("replan_every", self.replan_every)
         _check_replan_every(replan_every, config.horizon)
+        if "planning_seed" in changes:
+            check_seed("planning_seed", changes["planning_seed"])
         self.planner_config = self.policy.planner_config = config
         self.replan_every = replan_every
         self.planning_seed = self.policy.planning_seed = int(changes.get("planning_seed", self.planning_seed))

@@ -38,6 +38,7 @@ import ast
 import copy
 import fnmatch
 import inspect
+import math
 import os
 import re
 from collections.abc import Sequence
@@ -344,7 +345,7 @@ _ZOO_VALUE_CHECKS: dict[str, tuple[Any, str, bool]] = {
     "eval_episodes": (lambda v: is_integer(v) and v >= 0, "an integer >= 0", True),
     "n_envs": (lambda v: is_integer(v) and v >= 1, "an integer >= 1", False),
     "checkpoint_freq": (lambda v: is_integer(v) and v >= 0, "an integer >= 0 (0: none)", True),
-    "log_interval": (lambda v: is_integer(v) and v >= 0, "an integer >= 0", True),
+    "log_interval": (lambda v: is_integer(v) and v >= 0, "an integer >= 0", False),  # train passes it to learn()
     "eval_deterministic": (lambda v: isinstance(v, bool), "true or false", False),
     "policy": (lambda v: isinstance(v, str), "a policy alias such as MlpPolicy", False),
 }
@@ -363,7 +364,7 @@ def _example_of(annotation: Any) -> Any:
     """A value of the type an optional argument's annotation names (``"float | None"`` -> 0.0), or None."""
     text = annotation if isinstance(annotation, str) else getattr(annotation, "__name__", str(annotation))
     parts = {part.strip() for part in text.split("|")} - {"None"}
-    examples = {frozenset({"bool"}): False, frozenset({"int"}): 0, frozenset({"float"}): 0.0}
+    examples = {frozenset({"bool"}): False, frozenset({"int"}): 0, frozenset({"float"}): 0.0, frozenset({"list[int]"}): [0]}
     if parts == {"int", "float"}:
         return 0.0
     return examples.get(frozenset(parts))
@@ -372,12 +373,16 @@ def _example_of(annotation: Any) -> Any:
 def _check_value_type(key: str, value: Any, default: Any, where: str, annotation: Any = None) -> None:
     """Reject a value whose type cannot be what the argument's default says (a string for a number, ...).
 
-    Arguments without a default, None values, and optional arguments whose annotation is not a plain number or
-    flag are left to the algorithm.
+    Arguments without a default, and optional arguments whose annotation is not a plain number, flag or list of
+    integers, are left to the algorithm; None is refused where neither the default nor the annotation allows it.
     """
-    if value is None or default is inspect.Parameter.empty:
+    if default is inspect.Parameter.empty:
         return
     shown = f" (its default is {default!r})"
+    if value is None:  # null for an argument that does not say it takes None (SB3 would fail on it, e.g. assert)
+        if default is not None and "None" not in str(annotation) and "Optional" not in str(annotation):
+            raise ZooError(f"{key} cannot be null{shown}{where}")
+        return
     if default is None:
         # an optional argument: its annotation says what it takes when given (``float | None`` -> a number)
         default, shown = _example_of(annotation), f" (or null; it is {annotation})"
@@ -390,9 +395,16 @@ def _check_value_type(key: str, value: Any, default: Any, where: str, annotation
     elif isinstance(default, float):
         schedulable = key == "learning_rate"  # SB3 takes a schedule there (see constructor_kwargs)
         schedule = schedulable and isinstance(value, str) and value.startswith("lin_")
-        ok, expected = is_number(value) or schedule, "a number" + (" or lin_<number>" if schedulable else "")
+        nan = is_number(value) and math.isnan(value)  # NaN would only diverge (or be ignored) later
+        ok = (is_number(value) and not nan) or schedule
+        expected = ("a number, not NaN" if nan else "a number") + (" or lin_<number>" if schedulable else "")
     elif isinstance(default, str):
         ok, expected = isinstance(value, str), "a string"
+    elif isinstance(default, list) and all(is_integer(item) for item in default):  # e.g. BC's net_arch: list[int]
+        ok, expected = isinstance(value, list | tuple) and all(is_integer(item) for item in value), "a list of integers"
+    elif isinstance(default, tuple) and default and all(is_number(item) for item in default):  # e.g. AdamW's betas
+        ok = isinstance(value, list | tuple) and len(value) == len(default) and all(is_number(item) for item in value)
+        expected = f"a list of {len(default)} numbers"
     else:
         return
     if not ok:
@@ -457,7 +469,7 @@ def _literal(node: ast.AST) -> Any:
         return {_literal(key): _literal(value) for key, value in zip(node.keys, node.values, strict=True)}  # type: ignore[arg-type]
     if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
         operand = _literal(node.operand)
-        if not isinstance(operand, (int, float)):
+        if not isinstance(operand, (int, float)) or isinstance(operand, bool):  # -True is no number
             raise ValueError("sign of a non-number")
         return -operand if isinstance(node.op, ast.USub) else operand
     if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "dict" and not node.args:
@@ -476,16 +488,34 @@ def parse_value(text: str) -> Any:
     :raises ValueError: when it does not parse
     """
     try:
-        return _literal(ast.parse(text.strip(), mode="eval").body)
-    except (SyntaxError, ValueError):
+        value = _literal(ast.parse(text.strip(), mode="eval").body)
+    # TypeError: an unhashable dict key ({[1]: 2}); RecursionError / MemoryError: nested too deeply for the parser
+    except (SyntaxError, ValueError, TypeError, RecursionError, MemoryError):
         pass
+    else:
+        _check_plain(value)
+        return value
     try:
         value = yaml.load(text, Loader=_Loader)
     except yaml.YAMLError as error:
         raise ValueError(" ".join(str(error).split())) from error
+    except RecursionError as error:
+        raise ValueError("nested too deeply") from error
     if isinstance(value, str) and any(char in value for char in "()[]{}"):
         raise ValueError("unbalanced or invalid brackets")
+    _check_plain(value)
     return value
+
+
+def _check_plain(value: Any, parents: tuple[int, ...] = ()) -> None:
+    """Raise a ValueError for what a run's YAML files cannot hold: complex numbers, ``...``, a value inside itself."""
+    if isinstance(value, (list, tuple, set, dict)):
+        if id(value) in parents:
+            raise ValueError("a value that contains itself (a YAML alias inside its anchor)")
+        for item in [*value.keys(), *value.values()] if isinstance(value, dict) else value:
+            _check_plain(item, (*parents, id(value)))
+    elif isinstance(value, complex) or value is Ellipsis:
+        raise ValueError(f"{value!r} is not a hyper-parameter value (numbers, strings, true/false, null, lists, mappings)")
 
 
 def parse_params(items: Sequence[str] | None, option: str = "-params") -> dict[str, Any]:

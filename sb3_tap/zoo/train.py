@@ -258,8 +258,11 @@ def _build_model(plan: _Plan, options: TrainOptions, tensorboard_log: str) -> An
             device=options.device,
             **kwargs,
         )
-    except (ValueError, TypeError) as error:
-        raise ZooError(f"cannot build {cls.__name__}: {' '.join(str(error).split())}") from error
+    # Any error: hyper-parameter values reach torch and SB3 unchecked by the algorithms (a layer of size -1 is torch's
+    # RuntimeError, n_head 0 a ZeroDivisionError, betas {} a KeyError, learning_rate null an AssertionError)
+    except Exception as error:
+        kind = "" if isinstance(error, ValueError | TypeError) else f"{type(error).__name__}: "
+        raise ZooError(f"cannot build {cls.__name__}: {kind}{' '.join(str(error).split())}") from error
 
 
 def _callbacks(plan: _Plan, model: Any, options: TrainOptions) -> tuple[list[Any], Any]:

@@ -87,6 +87,14 @@ class BeamSearchConfig:
             )
         if self.temperature <= 0:
             raise ValueError(f"temperature must be positive, got {self.temperature}")
+        if self.max_context_transitions < 2:  # a window of one transition is cropped empty at its end
+            raise ValueError(f"max_context_transitions must be >= 2, got {self.max_context_transitions}")
+        for name in ("k_obs", "k_act", "k_reward"):
+            if getattr(self, name) is not None and getattr(self, name) < 1:
+                raise ValueError(f"{name} (a top-k filter) must be >= 1 or None, got {getattr(self, name)}")
+        for name in ("cdf_obs", "cdf_act", "cdf_reward"):
+            if getattr(self, name) is not None and not 0.0 <= getattr(self, name) < 1.0:
+                raise ValueError(f"{name} (the probability mass dropped) must be in [0, 1) or None, got {getattr(self, name)}")
 
 
 @dataclass

@@ -31,7 +31,7 @@ from sb3_tap.baselines.tt.planning import BeamPlan, BeamSearchConfig, beam_plan
 from sb3_tap.common.offline_algorithm import DatasetLike, OfflineAlgorithm
 from sb3_tap.common.policies import OfflinePolicy
 from sb3_tap.common.sampling import ArraySampler
-from sb3_tap.common.settings import replace_settings
+from sb3_tap.common.settings import check_seed, replace_settings
 from sb3_tap.common.transformer import configure_adamw
 from sb3_tap.data import EpisodeData, TrajectoryWindows, token_slices
 
@@ -324,6 +324,8 @@ class TT(OfflineAlgorithm):
         policy = self.policy
         config = replace_settings(policy.planner, changes, "planning", ("planning_seed",), _FIXED_AFTER_TRAINING)
         config.validate(policy.transition_dim, policy.model.block_size)
+        if "planning_seed" in changes:
+            check_seed("planning_seed", changes["planning_seed"])
         policy.planner = config
         policy.planning_seed = int(changes.get("planning_seed", policy.planning_seed))
         # TT.load rebuilds the policy from policy_kwargs: keep them in step so that a saved model plans the same way
