@@ -36,6 +36,14 @@ DEFAULT_OUT = MODELS / "tap_hopper_medium_cpu.zip"
 DEFAULT_DATASET = "sb3tap/hopper/medium-v0"
 
 
+def display_path(path: Path) -> str:
+    """``path`` relative to the repository when it lies inside it (the README must not name this machine's folders)."""
+    try:
+        return str(path.resolve().relative_to(Path(__file__).resolve().parent.parent))
+    except ValueError:
+        return str(path)
+
+
 def sha256(path: Path) -> str:
     digest = hashlib.sha256()
     with open(path, "rb") as handle:
@@ -119,7 +127,7 @@ def write_readme(
         "|---|---|",
         f"| file | `{out.name}`, {size / 1e6:.1f} MB ({size} bytes), SHA-256 `{sha256(out)}` |",
         f"| trained by | `{command}` |",
-        f"| source | `{model_path}` ({model_path.stat().st_size / 1e6:.1f} MB with optimizer state) |",
+        f"| source | `{display_path(model_path)}` ({model_path.stat().st_size / 1e6:.1f} MB with optimizer state) |",
         f"| score | {score_line(result)} |",
         f"| updates | {model.num_timesteps} (seed {model.seed}) |",
         f"| architecture | VQ-VAE {arch['n_layer']} layers, prior {prior_layers} layers, {arch['n_head']} heads, width "
@@ -131,7 +139,7 @@ def write_readme(
         f"| exported by | `python {' '.join(argv)}` on {datetime.date.today().isoformat()}, sb3_tap commit "
         f"{git_commit()}, torch {torch.__version__} |",
         "",
-        f'Load it with `TAP.load("{out}")` (no dataset needed to plan).',
+        f'Load it with `TAP.load("{display_path(out)}")` (no dataset needed to plan).',
         "",
     ]
     path.write_text("\n".join(lines))
