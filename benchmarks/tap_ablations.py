@@ -6,7 +6,9 @@
 
 Each (run, setting) cell is ``--episodes`` episodes, episode i on its own env reset with seed ``--seed + i``, so every
 setting and every run meets the same starts; the setting is applied with ``TAP.set_planning`` (``default``: the run's
-own settings). The episodes of one cell step side by side and are planned in one batch, but only the envs whose
+own settings; the pseudo-setting ``checkpoint:N`` plans with the run's checkpoint at update N,
+``rl_model_N_steps.zip``, instead of its final model, with the run's own planning settings). The episodes of one cell
+step side by side and are planned in one batch, but only the envs whose
 episode is still running are planned for (``sb3-tap evaluate`` keeps planning for envs whose episode has ended, as
 SB3's ``evaluate_policy`` does: that is most of its time on hopper, where episodes end at very different steps). The
 env of every row is passed to the planner, so per-env random streams do not depend on which envs are still running.
@@ -47,8 +49,15 @@ def run_cell(run_path: Path, planning: dict[str, Any], episodes: int, seed: int)
     run = RunDir(run_path).require_run()
     args, config = run.args(), run.config()
     datasets = list(args["datasets"])
+    planning = dict(planning)
+    checkpoint = planning.pop("checkpoint", None)
+    model_file = run.final_model(dataset_slug(datasets))
+    if checkpoint is not None:
+        model_file = run_path / f"rl_model_{checkpoint}_steps.zip"
+    if not Path(model_file).is_file():
+        raise FileNotFoundError(f"{run_path}: no model file {model_file} (checkpoint {checkpoint!r})")
     # allow_pickle: the study's own run directories, some saved before the JSON model format existed
-    model = TAP.load(str(run.final_model(dataset_slug(datasets))), device="cpu", allow_pickle=True)
+    model = TAP.load(str(model_file), device="cpu", allow_pickle=True)
     if planning:
         model.set_planning(**planning)
     policy = model.policy
@@ -215,6 +224,9 @@ def main() -> None:
         print((out / "table.md").read_text())
         return
     runs = [Path(p) for p in args.runs]
+    names = [run.name for run in runs]
+    if len(set(names)) != len(names):  # reports are filed under the run directory's name
+        parser.error(f"--runs: expected run directories with distinct names, got {names}")
     # settings in the outer loop: every arm gets all runs before the next arm starts (a partial study stays balanced)
     for setting in args.settings:
         planning = {} if setting == "default" else parse_params(setting.split(","), option="setting")
