@@ -22,6 +22,7 @@ from typing import Any
 from sb3_tap.common.files import write_text_atomically
 from sb3_tap.zoo.config import PROFILES_KEY, check_mapping, deep_merge, dump_yaml, load_yaml
 from sb3_tap.zoo.search_space import Dimension, decode_params, sampled_hyperparams
+from sb3_tap.zoo.train import _plain
 
 
 def _state(trial: Any) -> str:
@@ -139,14 +140,6 @@ def best_profile(
         profile["extends"] = extends
     profile["default"] = _plain(values)
     return profile
-
-
-def _plain(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {key: _plain(item) for key, item in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(item) for item in value]
-    return value
 
 
 def write_profile_files(

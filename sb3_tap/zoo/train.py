@@ -103,6 +103,30 @@ def check_datasets(dataset_ids: list[str]) -> None:
             raise ZooError(f"unknown dataset {dataset_id!r}{hint} (MINARI_DATASETS_PATH={root})")
 
 
+def learn_remaining(plan: Any, model: Any, callbacks: Any, options: Any, resuming: bool) -> tuple[float, int]:
+    """Train ``model`` up to the plan's ``n_timesteps``; returns the wall (s) and the updates of this session.
+
+    A diverged run raises the zoo's error and writes no final model or result, so it stays resumable from its
+    checkpoint.
+    """
+    from sb3_tap.common.offline_algorithm import TrainingDivergedError
+
+    remaining = max(int(plan.hyperparams["n_timesteps"]) - int(model.num_timesteps), 0)
+    start, start_updates = time.perf_counter(), int(model.num_timesteps)
+    try:
+        model.learn(
+            remaining,
+            callback=callbacks,
+            log_interval=plan.hyperparams["log_interval"],
+            tb_log_name=plan.algo,
+            reset_num_timesteps=not resuming,
+            progress_bar=options.progress_bar,
+        )
+    except TrainingDivergedError as error:
+        raise ZooError(f"{plan.algo} on {'+'.join(plan.datasets)} (seed {plan.seed}): {error}") from error
+    return time.perf_counter() - start, int(model.num_timesteps) - start_updates
+
+
 def _plain(value: Any) -> Any:
     """Tuples as lists, recursively (safe YAML has no tuples)."""
     if isinstance(value, dict):
@@ -338,7 +362,6 @@ def train(options: TrainOptions) -> RunDir:
     import torch
 
     from sb3_tap.common.callbacks import save_atomically
-    from sb3_tap.common.offline_algorithm import TrainingDivergedError
 
     if options.threads > 0:
         torch.set_num_threads(options.threads)
@@ -361,22 +384,9 @@ def train(options: TrainOptions) -> RunDir:
     if options.verbose:
         what = f"resuming from {plan.checkpoint} (update {model.num_timesteps})" if resuming else "starting"
         print(f"{plan.algo} on {'+'.join(plan.datasets)} (seed {plan.seed}): {what}; run directory {run.path}")
-    remaining = max(int(plan.hyperparams["n_timesteps"]) - int(model.num_timesteps), 0)
-    start, start_updates = time.perf_counter(), int(model.num_timesteps)
-    try:
-        model.learn(
-            remaining,
-            callback=callbacks,
-            log_interval=plan.hyperparams["log_interval"],
-            tb_log_name=plan.algo,
-            reset_num_timesteps=not resuming,
-            progress_bar=options.progress_bar,
-        )
-    except TrainingDivergedError as error:  # no final model or result: the run stays resumable from its checkpoint
-        raise ZooError(f"{plan.algo} on {'+'.join(plan.datasets)} (seed {plan.seed}): {error}") from error
-    wall = time.perf_counter() - start
+    wall, session_updates = learn_remaining(plan, model, callbacks, options, resuming)
     save_atomically(model, str(run.final_model(slug)))
-    result = _result(plan, model, evaluation, wall, int(model.num_timesteps) - start_updates)
+    result = _result(plan, model, evaluation, wall, session_updates)
     write_json_atomically(run.result_file, result)  # last, and whole: its presence marks the run complete
     if options.verbose:
         final = result.get("final", {})

@@ -9,7 +9,6 @@ without ``result.json``.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -114,9 +113,8 @@ def run_trial(options: Any, report: Reporter, last: int = 1) -> TrialOutcome:
 
     from sb3_tap.common.callbacks import save_atomically
     from sb3_tap.common.files import write_json_atomically
-    from sb3_tap.common.offline_algorithm import TrainingDivergedError
     from sb3_tap.zoo.runs import dataset_slug
-    from sb3_tap.zoo.train import _build_model, _callbacks, _result, _write_run_files, plan_run
+    from sb3_tap.zoo.train import _build_model, _callbacks, _result, _write_run_files, learn_remaining, plan_run
 
     if options.threads > 0:
         torch.set_num_threads(options.threads)
@@ -134,23 +132,10 @@ def run_trial(options: Any, report: Reporter, last: int = 1) -> TrialOutcome:
     reporter = ReportEvaluations(report)
     evaluation.callback, reporter.parent = reporter, evaluation
     _write_run_files(plan, options)
-    remaining = max(int(plan.hyperparams["n_timesteps"]) - int(model.num_timesteps), 0)
-    start, start_updates = time.perf_counter(), int(model.num_timesteps)
-    try:
-        model.learn(
-            remaining,
-            callback=callbacks,
-            log_interval=plan.hyperparams["log_interval"],
-            tb_log_name=plan.algo,
-            reset_num_timesteps=not resuming,
-            progress_bar=options.progress_bar,
-        )
-    except TrainingDivergedError as error:
-        raise ZooError(f"{plan.algo} on {'+'.join(plan.datasets)}: {error}") from error
-    wall = time.perf_counter() - start
+    wall, session_updates = learn_remaining(plan, model, callbacks, options, resuming)
     values = evaluation_values(evaluation.evaluations_scores, evaluation.evaluations_results)
     if reporter.pruned:
         return TrialOutcome(True, None, values, int(model.num_timesteps), wall)
     save_atomically(model, str(run.final_model(dataset_slug(plan.datasets))))
-    write_json_atomically(run.result_file, _result(plan, model, evaluation, wall, int(model.num_timesteps) - start_updates))
+    write_json_atomically(run.result_file, _result(plan, model, evaluation, wall, session_updates))
     return TrialOutcome(False, objective_value(values, last), values, int(model.num_timesteps), wall)
