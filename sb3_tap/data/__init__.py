@@ -6,6 +6,7 @@ from sb3_tap.data.episodes import (
     recover_eval_env,
     resolve_datasets,
 )
+from sb3_tap.data.layout import TokenLayout
 from sb3_tap.data.scores import normalize_returns, normalized_score, reference_scores
 from sb3_tap.data.spaces import FlattenGoalObservation, flatten_observation, flatten_observation_space
 from sb3_tap.data.transitions import Transitions
@@ -21,6 +22,7 @@ __all__ = [
     "EpisodeData",
     "FlattenGoalObservation",
     "NormalizationStats",
+    "TokenLayout",
     "TrajectoryWindows",
     "Transitions",
     "apply_termination_penalty",

@@ -11,7 +11,7 @@ with :class:`NormalizationStats`. The token layout (``obs_dim = D_s``, ``act_dim
     column  D_s + D_a + 2            flag         (0 on real steps, 1 on padding past the episode end; not normalised;
                                                    with ``flag_truncations=False`` 1 only past a true termination)
 
-so ``token_dim = D_s + D_a + 3``.
+so ``token_dim = D_s + D_a + 3``; :class:`~sb3_tap.data.layout.TokenLayout` is the one place that knows it.
 
 Each episode's ``T`` real steps are followed by ``sequence_length - 1`` padding tokens, so that a window of
 ``sequence_length`` tokens can start at *every* real step (``W = N`` windows) without crossing into the next episode.
@@ -33,6 +33,7 @@ import numpy as np
 import torch
 
 from sb3_tap.data.episodes import EpisodeData
+from sb3_tap.data.layout import TokenLayout
 
 #: Floor for normalisation standard deviations. A dimension that is (almost) constant in the data would otherwise be
 #: divided by ~0 and turn tiny deviations at evaluation time into huge inputs; 1e-3 keeps such dimensions near 0 while
@@ -51,20 +52,13 @@ REWARD_STATS = ("with_penalty", "without_penalty")
 
 def token_slices(obs_dim: int, act_dim: int) -> dict[str, slice]:
     """
-    Column slices of the token layout (see the module docstring).
+    Column slices of the token layout (see the module docstring): ``TokenLayout(obs_dim, act_dim).slices()``.
 
     :param obs_dim: flattened observation size.
     :param act_dim: action size.
     :return: slices for ``observation``, ``action``, ``reward``, ``value`` and ``flag``.
     """
-    reward = obs_dim + act_dim
-    return {
-        "observation": slice(0, obs_dim),
-        "action": slice(obs_dim, reward),
-        "reward": slice(reward, reward + 1),
-        "value": slice(reward + 1, reward + 2),
-        "flag": slice(reward + 2, reward + 3),
-    }
+    return TokenLayout(obs_dim, act_dim).slices()
 
 
 def _validate_starts(episode_starts: np.ndarray, n_steps: int) -> np.ndarray:
@@ -381,8 +375,9 @@ class TrajectoryWindows:
         self.flag_truncations = bool(flag_truncations)
         self.observation_dim = episodes.observation_dim
         self.action_dim = episodes.action_dim
-        self.token_dim = self.observation_dim + self.action_dim + 3
-        self.slices = token_slices(self.observation_dim, self.action_dim)
+        self.layout = TokenLayout(self.observation_dim, self.action_dim)
+        self.token_dim = self.layout.token_dim
+        self.slices = self.layout.slices()
 
         #: Raw (unnormalised) rewards of the real steps, termination penalty included.
         self.rewards = apply_termination_penalty(

@@ -213,9 +213,9 @@ class LatentPlanner:
         config.validate(vqvae.latent_step, prior.n_codes, vqvae.sequence_length)
         self.vqvae, self.prior, self.config = vqvae, prior, config
         self.token_mean, self.token_std = token_mean, token_std
-        s, a = vqvae.observation_dim, vqvae.action_dim
-        self.reward_col, self.value_col, self.flag_col = s + a, s + a + 1, s + a + 2
-        columns = [self.reward_col, self.value_col, self.flag_col]
+        layout = vqvae.layout
+        self.reward_col, self.value_col, self.flag_col = layout.reward_column, layout.value_column, layout.flag_column
+        columns = layout.objective_columns
         self._objective_weight = vqvae.head.weight[columns]
         self._objective_bias = vqvae.head.bias[columns]
         if config.float32_objective:  # the objective's columns of the decoder head in float32 (see the config)

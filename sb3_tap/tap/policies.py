@@ -13,7 +13,7 @@ from stable_baselines3.common.type_aliases import Schedule
 
 from sb3_tap.common.policies import OfflinePolicy
 from sb3_tap.common.transformer import TransformerConfig, configure_adamw, pack_linears_for_cpu_inference
-from sb3_tap.data import NormalizationStats
+from sb3_tap.data import NormalizationStats, TokenLayout
 from sb3_tap.tap.planning import LatentPlanner, Plan, PlannerConfig
 from sb3_tap.tap.prior import LatentPrior
 from sb3_tap.tap.vqvae import TrajectoryVQVAE
@@ -134,12 +134,18 @@ class TAPPolicy(OfflinePolicy):
         )
         return data
 
+    @property
+    def layout(self) -> TokenLayout:
+        """The columns of the VQ-VAE's step tokens (and of ``token_mean`` / ``token_std``)."""
+        return self.vqvae.layout
+
     # -- normalisation ------------------------------------------------------------------------------------------------
 
     def set_normalization(self, stats: NormalizationStats) -> None:
         """Store the dataset statistics; a saved policy then normalises raw observations on its own."""
-        mean = np.concatenate([stats.obs_mean, stats.action_mean, [stats.reward_mean, stats.value_mean, 0.0]])
-        std = np.concatenate([stats.obs_std, stats.action_std, [stats.reward_std, stats.value_std, 1.0]])
+        layout = self.layout
+        mean = layout.join(stats.obs_mean, stats.action_mean, stats.reward_mean, stats.value_mean, flag=0.0)
+        std = layout.join(stats.obs_std, stats.action_std, stats.reward_std, stats.value_std, flag=1.0)
         self.token_mean.copy_(torch.as_tensor(mean, dtype=torch.float32))
         self.token_std.copy_(torch.as_tensor(std, dtype=torch.float32))
         self.set_observation_normalization(stats.obs_mean, stats.obs_std)
@@ -147,9 +153,10 @@ class TAPPolicy(OfflinePolicy):
     def normalization(self) -> NormalizationStats:
         """The stored statistics as a :class:`~sb3_tap.data.NormalizationStats`."""
         mean, std = self.token_mean.cpu().numpy(), self.token_std.cpu().numpy()
-        s, a = self.obs_dim, self.action_dim
+        layout = self.layout
+        observation, action, reward, value = layout.observation, layout.action, layout.reward_column, layout.value_column
         return NormalizationStats(
-            mean[:s], std[:s], mean[s : s + a], std[s : s + a], mean[s + a], std[s + a], mean[-2], std[-2]
+            mean[observation], std[observation], mean[action], std[action], mean[reward], std[reward], mean[value], std[value]
         )
 
     # -- planning -----------------------------------------------------------------------------------------------------
@@ -244,4 +251,4 @@ class TAPPolicy(OfflinePolicy):
 
     def _predict(self, observation: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
         plan = self.plan(observation, deterministic)
-        return plan.trajectory[:, 0, self.obs_dim : self.obs_dim + self.action_dim]
+        return plan.trajectory[:, 0, self.layout.action]

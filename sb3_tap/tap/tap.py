@@ -27,7 +27,7 @@ from sb3_tap.common.policies import OfflinePolicy
 from sb3_tap.common.sampling import ArraySampler
 from sb3_tap.common.schedules import LR_SCHEDULES, check_warmup, stage_learning_rate, warmup_updates
 from sb3_tap.common.settings import check_choice, check_seed, is_integer, is_number, replace_settings
-from sb3_tap.data import EpisodeData, TrajectoryWindows, token_slices
+from sb3_tap.data import EpisodeData, TrajectoryWindows
 from sb3_tap.data.windows import REWARD_STATS, TERMINAL_REWARDS
 from sb3_tap.tap.planning import PlannerConfig
 from sb3_tap.tap.policies import TAPPolicy
@@ -366,7 +366,7 @@ class TAP(OfflineAlgorithm):
         with self.autocast():
             out = self.policy.vqvae(tokens)
         reconstruction = out.reconstruction.float()
-        slices = token_slices(self.policy.obs_dim, self.policy.action_dim)
+        slices = self.policy.layout.slices()
         n_real = mask.sum().clamp(min=1.0)
         losses = {}
         for name in ("observation", "action", "reward", "value"):
@@ -453,7 +453,7 @@ class TAP(OfflineAlgorithm):
         rows = np.flatnonzero(due)
         if len(rows):
             plan = self.policy.plan(torch.as_tensor(batch[rows], device=self.device), deterministic, envs=rows)
-            planned = plan.trajectory[:, :, self.policy.obs_dim : self.policy.obs_dim + self.policy.action_dim]
+            planned = plan.trajectory[:, :, self.policy.layout.action]
             planned_actions = planned.float().cpu().numpy()
             # checked before anything is kept: the envs of a refused plan plan again at their next decision
             self.policy.check_actions(planned_actions[:, : self.replan_every], batch[rows])

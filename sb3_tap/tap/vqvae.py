@@ -18,6 +18,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from sb3_tap.common.transformer import CausalTransformer, KVCache, TransformerConfig, init_gpt_weights
+from sb3_tap.data.layout import TokenLayout
 
 
 class EMAVectorQuantizer(nn.Module):
@@ -139,7 +140,8 @@ class TrajectoryVQVAE(nn.Module):
         if sequence_length % latent_step != 0:
             raise ValueError(f"sequence_length must be a multiple of latent_step={latent_step}, got {sequence_length}")
         self.observation_dim, self.action_dim = observation_dim, action_dim
-        self.token_dim = observation_dim + action_dim + 3
+        self.layout = TokenLayout(observation_dim, action_dim)
+        self.token_dim = self.layout.token_dim
         self.sequence_length, self.latent_step = sequence_length, latent_step
         width = transformer.n_embd
         config = TransformerConfig(transformer.n_layer, transformer.n_head, width, sequence_length, transformer.dropout)
@@ -173,8 +175,8 @@ class TrajectoryVQVAE(nn.Module):
         features = self.decoder(tiled + self.decoder_pos[:, start : start + tiled.shape[1]], cache)
         out = self.head(features)
         # states are predicted as offsets from the first state
-        observation = out[..., : self.observation_dim] + first_observation[:, None, :]
-        return torch.cat([observation, out[..., self.observation_dim :]], dim=-1)
+        observation = out[..., self.layout.observation] + first_observation[:, None, :]
+        return torch.cat([observation, out[..., self.layout.observation.stop :]], dim=-1)
 
     def new_decoder_cache(self) -> KVCache:
         return self.decoder.new_cache(self.sequence_length)

@@ -22,6 +22,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from sb3_tap.common.transformer import CausalTransformer, KVCache, TransformerConfig, init_gpt_weights
+from sb3_tap.data.layout import TokenLayout
 
 DISCRETIZERS = ("quantile", "uniform")
 
@@ -137,7 +138,8 @@ class TrajectoryGPT(nn.Module):
         super().__init__()
         self.obs_dim = obs_dim
         self.act_dim = act_dim
-        self.transition_dim = obs_dim + act_dim + 2
+        self.layout = TokenLayout(obs_dim, act_dim, has_flag=False)  # [s, a, r, V]
+        self.transition_dim = self.layout.token_dim
         self.n_bins = n_bins
         self.block_size = block_size
         config = TransformerConfig(n_layer=n_layer, n_head=n_head, n_embd=n_embd, block_size=block_size, dropout=dropout)

@@ -262,7 +262,7 @@ def beam_plan(
     # Candidate e * B + b of a row extends its beam b (TT tiles the beams E times).
     expansion = torch.arange(n * beams, device=device).view(n, 1, beams).expand(n, expand, beams).reshape(-1)
     row_offsets = torch.arange(n, device=device)[:, None] * (beams * expand)
-    reward_dim = obs_dim + act_dim
+    reward_dim = model.layout.reward_column
     scores = torch.zeros(n, beams, device=device, dtype=dtype)
     for step in range(horizon):
         decoder.select(expansion)

@@ -33,7 +33,7 @@ from sb3_tap.common.policies import OfflinePolicy
 from sb3_tap.common.sampling import ArraySampler
 from sb3_tap.common.settings import check_seed, replace_settings
 from sb3_tap.common.transformer import configure_adamw
-from sb3_tap.data import EpisodeData, TrajectoryWindows, token_slices
+from sb3_tap.data import EpisodeData, TokenLayout, TrajectoryWindows
 
 # Planning settings a trained model may not change: TT's value tokens were discretised returns under this discount.
 _FIXED_AFTER_TRAINING = {"discount": "TT's value tokens were computed with it; set it when training"}
@@ -140,7 +140,7 @@ class TTPolicy(OfflinePolicy):
         self.discount = discount
         self.planning_seed = planning_seed
         self.weight_decay, self.betas = weight_decay, tuple(betas)
-        transition_dim = self.obs_dim + self.action_dim + 2
+        transition_dim = TokenLayout(self.obs_dim, self.action_dim, has_flag=False).token_dim
         self.model = TrajectoryGPT(
             self.obs_dim,
             self.action_dim,
@@ -178,11 +178,11 @@ class TTPolicy(OfflinePolicy):
 
     def encode_observation(self, observation: torch.Tensor) -> torch.Tensor:
         """``(n, S)`` raw observations -> ``(n, S)`` tokens."""
-        return self.discretizer.encode(observation.to(self.discretizer.edges.dtype), slice(0, self.obs_dim))
+        return self.discretizer.encode(observation.to(self.discretizer.edges.dtype), self.model.layout.observation)
 
     def decode_action(self, tokens: torch.Tensor) -> torch.Tensor:
         """``(n, A)`` action tokens -> ``(n, A)`` raw actions (bin centres)."""
-        return self.discretizer.decode(tokens, slice(self.obs_dim, self.obs_dim + self.action_dim))
+        return self.discretizer.decode(tokens, self.model.layout.action)
 
     def plan(
         self,
@@ -270,17 +270,17 @@ class TT(OfflineAlgorithm):
         super().__init__(policy, dataset, env, learning_rate=learning_rate, batch_size=batch_size, **kwargs)
 
     def _dimension_weights(self) -> torch.Tensor:
-        obs_dim, act_dim = self.policy.obs_dim, self.policy.action_dim
-        weights = torch.ones(self.policy.transition_dim, device=self.device)
-        weights[obs_dim : obs_dim + act_dim] = self.action_weight
-        weights[obs_dim + act_dim] = self.reward_weight
-        weights[obs_dim + act_dim + 1] = self.value_weight
+        layout = self.policy.model.layout
+        weights = torch.ones(layout.token_dim, device=self.device)
+        weights[layout.action] = self.action_weight
+        weights[layout.reward_column] = self.reward_weight
+        weights[layout.value_column] = self.value_weight
         return weights
 
     def _make_sampler(self, episodes: EpisodeData) -> ArraySampler:
         # TT's windows are TAP's with one step per "latent": the same values, termination penalty and end padding.
         windows = TrajectoryWindows(episodes, self.policy.sequence_length, 1, self.policy.discount, self.termination_penalty)
-        stats, slices = windows.stats, token_slices(windows.observation_dim, windows.action_dim)
+        stats, slices = windows.stats, windows.layout.slices()
         tokens = windows.tokens
         # The bins live in raw units, so a loaded policy encodes raw observations with no normalisation statistics.
         raw = np.concatenate(
