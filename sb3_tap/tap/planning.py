@@ -29,7 +29,7 @@ import torch.nn.functional as F
 from sb3_tap.common.settings import check_setting_types
 from sb3_tap.common.transformer import KVCache
 from sb3_tap.tap.prior import LatentPrior
-from sb3_tap.tap.vqvae import TrajectoryVQVAE
+from sb3_tap.tap.vqvae import DecodingContext, TrajectoryVQVAE
 
 PLANNERS = ("beam", "prior", "uniform")
 
@@ -188,12 +188,111 @@ def _first_of_each(ids: torch.Tensor, n_ids: int) -> torch.Tensor:
     return torch.full((n_ids,), len(ids), dtype=torch.long, device=ids.device).scatter_reduce_(0, ids, positions, "amin")
 
 
+@dataclass
+class _Rows:
+    """The search's rows (beams) before a step, grouped by observation (equally many per observation).
+
+    Rows holding the same code sequence for the same observation share a sequence id (``ids``); ``id_rows`` is one row
+    per id, in id order: the prior runs on those rows only and its results are gathered back.
+
+    :param env: the observation of every row
+    :param sequences: every row's codes so far (rows, t)
+    :param ids: every row's sequence id
+    :param id_rows: the first row of every id
+    :param log_prob: log p(sequence | s) of every row
+    :param ret: discounted reward sums (None before the first step)
+    :param alive: whether no step so far is flagged past the episode end (None before the first step)
+    :param typical: the ``"entropy"`` threshold's sums (None before the first step or under another rule)
+    """
+
+    env: torch.Tensor
+    sequences: torch.Tensor
+    ids: torch.Tensor
+    id_rows: torch.Tensor
+    log_prob: torch.Tensor
+    ret: torch.Tensor | None = None
+    alive: torch.Tensor | None = None
+    typical: torch.Tensor | None = None
+
+
+@dataclass
+class _Candidates:
+    """Every row extended by each of its sampled codes (row-major), with what scoring them gives.
+
+    :param parent: every candidate's row
+    :param codes: every candidate's new code
+    :param sequences: every candidate's codes
+    :param env: the observation of every candidate
+    :param log_prob: log p(sequence | s) of every candidate
+    :param typical: see :class:`_Rows`
+    :param ids: every candidate's sequence id; candidates with one id are copies (``deduplicate``)
+    :param id_candidates: the first candidate of every id, padded to :data:`DISTINCT_BUCKET`
+    :param n_distinct: the number of ids
+    """
+
+    parent: torch.Tensor
+    codes: torch.Tensor
+    sequences: torch.Tensor
+    env: torch.Tensor
+    log_prob: torch.Tensor
+    typical: torch.Tensor | None
+    ids: torch.Tensor
+    id_candidates: torch.Tensor
+    n_distinct: int
+    #: decoder features of the distinct candidates' new steps (len(id_candidates), L, width), set by decoding
+    features: torch.Tensor | None = None
+    ret: torch.Tensor | None = None
+    alive: torch.Tensor | None = None
+    predicted: torch.Tensor | None = None
+    objective: torch.Tensor | None = None
+
+
+@dataclass
+class _Search:
+    """What one :meth:`LatentPlanner.plan` call keeps for all its steps: sizes, inputs in the models' dtypes, caches."""
+
+    n_envs: int
+    n_codes: int
+    first: int  # candidates of the first step, per observation
+    beam: int  # rows kept per observation
+    expansion: int  # codes sampled per row after the first step
+    generators: list[torch.Generator]
+    decoding: DecodingContext
+    prior_observation: torch.Tensor  # normalised observations in the prior's dtype
+    observation: torch.Tensor  # normalised observations in the decoder's dtype
+    step_discounts: torch.Tensor  # gamma^i for the L steps of a code
+    log_beta: float
+    prior_cache: KVCache | None
+    decoder_cache: KVCache | None
+
+
+@dataclass
+class _Trace:
+    """Per step, what following the best plan back needs: candidates' features, ids and parents, the kept candidates."""
+
+    features: list[torch.Tensor] = field(default_factory=list)
+    ids: list[torch.Tensor] = field(default_factory=list)
+    parents: list[torch.Tensor] = field(default_factory=list)
+    kept: list[torch.Tensor] = field(default_factory=list)
+    candidates: list[tuple[int, int]] = field(default_factory=list)
+
+    def record(self, candidates: _Candidates) -> None:
+        assert candidates.features is not None
+        self.features.append(candidates.features)
+        self.ids.append(candidates.ids)
+        self.parents.append(candidates.parent)
+        self.candidates.append((candidates.n_distinct, len(candidates.parent)))
+
+
 class LatentPlanner:
     """Plans with a trained VQ-VAE and prior.
 
-    During the search only the reward, value and flag columns of the decoder's head are computed, and no trajectory
-    is carried along: every step keeps its candidates' decoder features and parents, and the best plan's steps are
-    rebuilt at the end by following its parents (the cost of the search does not grow with the token size).
+    During the search only the reward, value and flag columns of the decoder's head are computed
+    (:meth:`TrajectoryVQVAE.objective_head`), and no trajectory is carried along: every step keeps its candidates'
+    decoder features and parents, and the best plan's steps are rebuilt at the end by following its parents (the cost of
+    the search does not grow with the token size). The models offer the steps (the prior's next-code logits,
+    :meth:`TrajectoryVQVAE.decode_step`); the planner only searches: each step expands the rows into candidates, decodes
+    and scores them, and selects the next rows (:meth:`plan`).
 
     :param vqvae: the VQ-VAE (its decoder and codebook are used)
     :param prior: the prior over codes
@@ -213,69 +312,8 @@ class LatentPlanner:
         config.validate(vqvae.latent_step, prior.n_codes, vqvae.sequence_length)
         self.vqvae, self.prior, self.config = vqvae, prior, config
         self.token_mean, self.token_std = token_mean, token_std
-        layout = vqvae.layout
-        self.reward_col, self.value_col, self.flag_col = layout.reward_column, layout.value_column, layout.flag_column
-        columns = layout.objective_columns
-        self._objective_weight = vqvae.head.weight[columns]
-        self._objective_bias = vqvae.head.bias[columns]
-        if config.float32_objective:  # the objective's columns of the decoder head in float32 (see the config)
-            self._objective_weight, self._objective_bias = self._objective_weight.float(), self._objective_bias.float()
-        self._objective_mean, self._objective_std = token_mean[columns[:2]], token_std[columns[:2]]
-
-    # -- model calls, cached or not ------------------------------------------------------------------------------------
-
-    def _prior_log_probs(self, observation: torch.Tensor, sequences: torch.Tensor, cache: KVCache | None) -> torch.Tensor:
-        """log p(next code | sequence, s) for every row; the cache (when used) already holds all but the last code."""
-        if cache is None:
-            logits = self.prior.logits(observation, sequences)[:, -1]
-        else:
-            new = sequences[:, -1:] if sequences.shape[1] else None
-            logits = self.prior.logits(observation, new, cache)[:, -1]
-        return F.log_softmax(logits.float(), dim=-1)
-
-    def _mixing(self, observation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """The decoder's mixing layer split into a per-code table (K, width) and a per-observation term (N, width).
-
-        ``mix([e_z, s]) = W_z e_z + W_s s + b``: both parts are computed once per plan (in float32, so that their sum
-        rounds like the layer's own output) instead of one matmul over [code, state] for every candidate and step.
-        """
-        mix, code_dim = self.vqvae.mix, self.vqvae.quantizer.code_dim
-        weight = mix.weight.float()
-        table = self.vqvae.quantizer.embedding.float() @ weight[:, :code_dim].t()
-        return table, F.linear(observation.float(), weight[:, code_dim:], mix.bias.float())
-
-    def _decoder_features(
-        self, mixing: tuple[torch.Tensor, torch.Tensor], codes: torch.Tensor, env: torch.Tensor, cache: KVCache | None
-    ) -> torch.Tensor:
-        """Final decoder features (rows, m * L, width) of codes (rows, m) after the cached positions (if any).
-
-        The same computation as :meth:`TrajectoryVQVAE.decode` up to its head.
-        """
-        table, state = mixing
-        dtype = self.vqvae.decoder_pos.dtype
-        rows, m = codes.shape
-        latent_step, width = self.vqvae.latent_step, table.shape[1]
-        mixed = (table[codes] + state[env, None, :]).to(dtype)  # (rows, m, width)
-        start = cache.length if cache is not None else 0
-        positions = self.vqvae.decoder_pos[0, start : start + m * latent_step].view(m, latent_step, width)
-        tiled = (mixed[:, :, None, :] + positions).view(rows, m * latent_step, width)
-        return self.vqvae.decoder(tiled, cache)
-
-    def _objective_columns(self, features: torch.Tensor) -> torch.Tensor:
-        """De-normalised reward, value and flag probability (rows, L, 3) from decoder features."""
-        out = F.linear(features.to(self._objective_weight.dtype), self._objective_weight, self._objective_bias).float()
-        return torch.cat([out[..., :2] * self._objective_std + self._objective_mean, torch.sigmoid(out[..., 2:])], dim=-1)
-
-    def _steps(self, features: torch.Tensor, observation: torch.Tensor) -> torch.Tensor:
-        """De-normalised decoded steps (rows, T, token_dim) from decoder features; the tail of ``decode``."""
-        out = self.vqvae.head(features)
-        states = out[..., : self.vqvae.observation_dim] + observation[:, None, :]
-        steps = torch.cat([states, out[..., self.vqvae.observation_dim :]], dim=-1).float()
-        flag = torch.sigmoid(steps[..., self.flag_col : self.flag_col + 1])
-        steps = torch.cat([steps[..., : self.flag_col], flag], dim=-1)
-        return steps * self.token_std + self.token_mean
-
-    # -- the search ----------------------------------------------------------------------------------------------------
+        # the objective's columns of the decoder head, in float32 under float32_objective (see the config)
+        self.objective_head = vqvae.objective_head(token_mean, token_std, float32=config.float32_objective)
 
     @torch.no_grad()
     def plan(self, observation: torch.Tensor, generators: list[torch.Generator]) -> Plan:
@@ -287,103 +325,183 @@ class LatentPlanner:
         one candidate per id, and the results are gathered back, so the search (copies in the beam included) is the
         one without de-duplication. The caches hold one entry per id.
         """
-        config = self.config
-        n_envs = observation.shape[0]
+        search = self._start(observation, generators)
+        rows = self._first_rows(search)
+        trace = _Trace()
+        for t in range(search.n_codes):
+            candidates = self._expand(search, rows, t)
+            self._decode(search, rows, candidates, t)
+            self._score(search, rows, candidates, t)
+            trace.record(candidates)
+            if t == search.n_codes - 1:
+                break
+            rows = self._select(search, rows, candidates, trace)
+        return self._best_plan(search, candidates, trace)
+
+    # -- the steps of the search, in the order plan runs them -----------------------------------------------------------
+
+    def _start(self, observation: torch.Tensor, generators: list[torch.Generator]) -> _Search:
+        """The per-plan constants: sizes, the observations in the models' dtypes, the decoding context, empty caches."""
+        config, n_envs = self.config, observation.shape[0]
         if len(generators) != n_envs:
             raise ValueError(f"expected one generator per observation ({n_envs}), got {len(generators)}")
         if config.planner == "beam":
             first, beam, expansion = config.beam_width * config.expansion, config.beam_width, config.expansion
         else:
             first, beam, expansion = config.n_samples, config.n_samples, 1
-        latent_step, vocabulary = self.vqvae.latent_step, self.prior.n_codes
-        n_codes = config.horizon // latent_step
         device = observation.device
         autocast = torch.is_autocast_enabled(device.type)
         decoder_dtype = self.vqvae.decoder_pos.dtype if not autocast else torch.bfloat16
-        mixing = self._mixing(observation)
-        prior_observation = observation.to(self.prior.head.weight.dtype if not autocast else torch.bfloat16)
-        observation = observation.to(decoder_dtype)
-        log_beta = math.log(config.prob_threshold)
-        discount = config.discount
-        step_discounts = discount ** torch.arange(latent_step, device=device, dtype=torch.float32)
+        prior_dtype = self.prior.head.weight.dtype if not autocast else torch.bfloat16
+        return _Search(
+            n_envs=n_envs,
+            n_codes=config.horizon // self.vqvae.latent_step,
+            first=first,
+            beam=beam,
+            expansion=expansion,
+            generators=generators,
+            decoding=self.vqvae.decoding_context(observation),
+            prior_observation=observation.to(prior_dtype),
+            observation=observation.to(decoder_dtype),
+            step_discounts=config.discount ** torch.arange(self.vqvae.latent_step, device=device, dtype=torch.float32),
+            log_beta=math.log(config.prob_threshold),
+            prior_cache=self.prior.new_cache() if config.use_cache else None,
+            decoder_cache=self.vqvae.new_decoder_cache() if config.use_cache else None,
+        )
 
-        prior_cache = self.prior.new_cache() if config.use_cache else None
-        decoder_cache = self.vqvae.new_decoder_cache() if config.use_cache else None
-        env_index = torch.arange(n_envs, device=device)
-        rows_env = env_index  # env of every row of the beam
-        sequences = torch.zeros(n_envs, 0, dtype=torch.long, device=device)  # rows' code sequences
-        row_id, id_row = env_index, env_index  # every row's sequence id; one row per id, in id order
-        row_log_prob = torch.zeros(n_envs, device=device)
-        row_ret = row_alive = row_typical = None
-        # per step: the distinct candidates' decoder features, every candidate's id and parent row, the kept candidates
-        features: list[torch.Tensor] = []
-        ids: list[torch.Tensor] = []
-        parents: list[torch.Tensor] = []
-        kept: list[torch.Tensor] = []
-        candidates: list[tuple[int, int]] = []
-        for t in range(n_codes):
-            padded = _pad_to_bucket(id_row)
-            log_probs = self._prior_log_probs(prior_observation[rows_env[padded]], sequences[padded], prior_cache)[row_id]
-            count = first if t == 0 else expansion
-            sampling = torch.zeros_like(log_probs) if config.planner == "uniform" else log_probs
-            rows = sampling.shape[0]
-            codes = sample_codes(
-                sampling.view(n_envs, rows // n_envs, -1), count, generators, config.without_replacement and count > 1
-            ).reshape(-1)
-            # candidates: every row extended by each of its sampled codes, row-major
-            parent = torch.arange(rows, device=device).repeat_interleave(count)
-            cand_seq = torch.cat([sequences[parent], codes[:, None]], dim=1)
-            cand_log_prob = row_log_prob[parent] + log_probs[parent, codes]
-            cand_typical = self._typical_log_prob(log_probs, parent, row_typical)
-            cand_env = rows_env[parent]
-            key = row_id[parent] * vocabulary + codes if config.deduplicate else torch.arange(len(parent), device=device)
-            distinct, cand_id = torch.unique(key, return_inverse=True)
-            id_cand = _pad_to_bucket(_first_of_each(cand_id, len(distinct)))
-            if decoder_cache is not None:
-                if t > 0:
-                    decoder_cache.reorder(row_id[parent[id_cand]])  # one cache entry per distinct candidate
-                step_features = self._decoder_features(mixing, codes[id_cand, None], cand_env[id_cand], decoder_cache)
-            else:
-                step_features = self._decoder_features(mixing, cand_seq[id_cand], cand_env[id_cand], None)
-                step_features = step_features[:, -latent_step:]
-            features.append(step_features)
-            ids.append(cand_id)
-            candidates.append((len(distinct), len(key)))
-            parents.append(parent)
-            cand_ret, cand_alive, value = self._accumulate(
-                self._objective_columns(step_features)[cand_id], t, step_discounts, parent, row_ret, row_alive
-            )
-            predicted = cand_ret + discount ** ((t + 1) * latent_step) * value * cand_alive
-            threshold = self._ood_threshold(t, n_codes, log_beta, cand_typical)
-            objective = predicted + config.ood_weight * cand_log_prob.clamp(max=threshold)
-            if t == n_codes - 1:
-                break
-            # keep the top `beam` candidates of every env (candidates are grouped by env, equally many per env)
-            per_env = objective.view(n_envs, -1)
-            keep = per_env.topk(min(beam, per_env.shape[1]), dim=1).indices
-            selected = (keep + env_index[:, None] * per_env.shape[1]).reshape(-1)
-            kept.append(selected)
-            # the kept candidates become the rows; their distinct sequences get the ids 0, 1, ... in candidate-id order
-            kept_ids, new_row_id = torch.unique(cand_id[selected], return_inverse=True)
-            new_id_row = _first_of_each(new_row_id, len(kept_ids))
-            if prior_cache is not None:
-                # the prior has read the parents' codes, not the new ones yet: each new id takes its parent's entry
-                prior_cache.reorder(row_id[parent[selected[_pad_to_bucket(new_id_row)]]])
-            if decoder_cache is not None:
-                decoder_cache.reorder(kept_ids)  # the decoder has read the new codes: one entry per distinct candidate
-            row_id, id_row = new_row_id, new_id_row
-            sequences, row_log_prob, rows_env = cand_seq[selected], cand_log_prob[selected], cand_env[selected]
-            row_ret, row_alive = cand_ret[selected], cand_alive[selected]
-            row_typical = cand_typical[selected] if cand_typical is not None else None
-        best = objective.view(n_envs, -1).argmax(1) + env_index * (len(objective) // n_envs)
-        # follow the best candidates' parents back to the first step
+    def _first_rows(self, search: _Search) -> _Rows:
+        """One empty sequence per observation."""
+        env = torch.arange(search.n_envs, device=search.observation.device)
+        empty = torch.zeros(search.n_envs, 0, dtype=torch.long, device=env.device)
+        return _Rows(env=env, sequences=empty, ids=env, id_rows=env, log_prob=torch.zeros(search.n_envs, device=env.device))
+
+    def _expand(self, search: _Search, rows: _Rows, t: int) -> _Candidates:
+        """Sample each row's next codes from the prior (B * E per observation at the first step, E per row later)."""
+        config = self.config
+        padded = _pad_to_bucket(rows.id_rows)
+        log_probs = self._prior_log_probs(
+            search.prior_observation[rows.env[padded]], rows.sequences[padded], search.prior_cache
+        )[rows.ids]
+        count = search.first if t == 0 else search.expansion
+        sampling = torch.zeros_like(log_probs) if config.planner == "uniform" else log_probs
+        n_rows = sampling.shape[0]
+        codes = sample_codes(
+            sampling.view(search.n_envs, n_rows // search.n_envs, -1),
+            count,
+            search.generators,
+            config.without_replacement and count > 1,
+        ).reshape(-1)
+        parent = torch.arange(n_rows, device=codes.device).repeat_interleave(count)
+        if config.deduplicate:
+            key = rows.ids[parent] * self.prior.n_codes + codes
+        else:
+            key = torch.arange(len(parent), device=codes.device)
+        distinct, ids = torch.unique(key, return_inverse=True)
+        return _Candidates(
+            parent=parent,
+            codes=codes,
+            sequences=torch.cat([rows.sequences[parent], codes[:, None]], dim=1),
+            env=rows.env[parent],
+            log_prob=rows.log_prob[parent] + log_probs[parent, codes],
+            typical=self._typical_log_prob(log_probs, parent, rows.typical),
+            ids=ids,
+            id_candidates=_pad_to_bucket(_first_of_each(ids, len(distinct))),
+            n_distinct=len(distinct),
+        )
+
+    def _decode(self, search: _Search, rows: _Rows, candidates: _Candidates, t: int) -> None:
+        """Decoder features of the distinct candidates' new L steps (cached: only the new code is fed)."""
+        first = candidates.id_candidates
+        cache = search.decoder_cache
+        if cache is None:
+            features = self.vqvae.decode_step(candidates.sequences[first], search.decoding, candidates.env[first])
+            candidates.features = features[:, -self.vqvae.latent_step :]
+            return
+        if t > 0:
+            cache.reorder(rows.ids[candidates.parent[first]])  # one cache entry per distinct candidate
+        new_codes = candidates.codes[first, None]
+        candidates.features = self.vqvae.decode_step(new_codes, search.decoding, candidates.env[first], cache)
+
+    def _score(self, search: _Search, rows: _Rows, candidates: _Candidates, t: int) -> None:
+        """Eq. 4 of every candidate: discounted rewards, the bootstrap value and the OOD penalty."""
+        assert candidates.features is not None
+        config, latent_step = self.config, self.vqvae.latent_step
+        new_steps = self.objective_head(candidates.features)[candidates.ids]
+        ret, alive, value = self._accumulate(new_steps, t, search.step_discounts, candidates.parent, rows.ret, rows.alive)
+        predicted = ret + config.discount ** ((t + 1) * latent_step) * value * alive
+        threshold = self._ood_threshold(t, search.n_codes, search.log_beta, candidates.typical)
+        candidates.ret, candidates.alive, candidates.predicted = ret, alive, predicted
+        candidates.objective = predicted + config.ood_weight * candidates.log_prob.clamp(max=threshold)
+
+    def _select(self, search: _Search, rows: _Rows, candidates: _Candidates, trace: _Trace) -> _Rows:
+        """Keep the best ``beam`` candidates of every observation as the next rows; reorder the caches to match."""
+        assert candidates.objective is not None and candidates.ret is not None and candidates.alive is not None
+        per_env = candidates.objective.view(search.n_envs, -1)
+        keep = per_env.topk(min(search.beam, per_env.shape[1]), dim=1).indices
+        env_index = torch.arange(search.n_envs, device=keep.device)
+        selected = (keep + env_index[:, None] * per_env.shape[1]).reshape(-1)
+        trace.kept.append(selected)
+        # the kept candidates become the rows; their distinct sequences get the ids 0, 1, ... in candidate-id order
+        kept_ids, row_ids = torch.unique(candidates.ids[selected], return_inverse=True)
+        id_rows = _first_of_each(row_ids, len(kept_ids))
+        if search.prior_cache is not None:
+            # the prior has read the parents' codes, not the new ones yet: each new id takes its parent's entry
+            search.prior_cache.reorder(rows.ids[candidates.parent[selected[_pad_to_bucket(id_rows)]]])
+        if search.decoder_cache is not None:
+            search.decoder_cache.reorder(kept_ids)  # the decoder has read the new codes: one entry per distinct candidate
+        return _Rows(
+            env=candidates.env[selected],
+            sequences=candidates.sequences[selected],
+            ids=row_ids,
+            id_rows=id_rows,
+            log_prob=candidates.log_prob[selected],
+            ret=candidates.ret[selected],
+            alive=candidates.alive[selected],
+            typical=candidates.typical[selected] if candidates.typical is not None else None,
+        )
+
+    def _best_plan(self, search: _Search, candidates: _Candidates, trace: _Trace) -> Plan:
+        """The best last-step candidate of every observation, its steps rebuilt by following its parents back."""
+        assert candidates.objective is not None and candidates.predicted is not None
+        objective = candidates.objective
+        env_index = torch.arange(search.n_envs, device=objective.device)
+        best = objective.view(search.n_envs, -1).argmax(1) + env_index * (len(objective) // search.n_envs)
+        trajectory = self._steps(self._backtrack(trace, best), search.observation)
+        return Plan(
+            trajectory,
+            candidates.sequences[best],
+            objective[best],
+            candidates.predicted[best],
+            candidates.log_prob[best],
+            trace.candidates,
+        )
+
+    def _backtrack(self, trace: _Trace, best: torch.Tensor) -> torch.Tensor:
+        """Decoder features (N, H, width) of the last-step candidates ``best``, from their parents' recorded features."""
         chain, candidate = [], best
-        for t in range(n_codes - 1, -1, -1):
-            chain.append(features[t][ids[t][candidate]])
+        for t in range(len(trace.features) - 1, -1, -1):
+            chain.append(trace.features[t][trace.ids[t][candidate]])
             if t > 0:
-                candidate = kept[t - 1][parents[t][candidate]]
-        trajectory = self._steps(torch.cat(chain[::-1], dim=1), observation)
-        return Plan(trajectory, cand_seq[best], objective[best], predicted[best], cand_log_prob[best], candidates)
+                candidate = trace.kept[t - 1][trace.parents[t][candidate]]
+        return torch.cat(chain[::-1], dim=1)
+
+    def _steps(self, features: torch.Tensor, observation: torch.Tensor) -> torch.Tensor:
+        """De-normalised decoded steps (N, H, token_dim) of decoder features, the flag as a probability."""
+        steps = self.vqvae.features_to_steps(features, observation).float()
+        flag = self.vqvae.layout.flag_column
+        steps = torch.cat([steps[..., :flag], torch.sigmoid(steps[..., flag : flag + 1])], dim=-1)
+        return steps * self.token_std + self.token_mean
+
+    # -- the prior and the objective's parts ----------------------------------------------------------------------------
+
+    def _prior_log_probs(self, observation: torch.Tensor, sequences: torch.Tensor, cache: KVCache | None) -> torch.Tensor:
+        """log p(next code | sequence, s) for every row; the cache (when used) already holds all but the last code."""
+        if cache is None:
+            logits = self.prior.logits(observation, sequences)[:, -1]
+        else:
+            new = sequences[:, -1:] if sequences.shape[1] else None
+            logits = self.prior.logits(observation, new, cache)[:, -1]
+        return F.log_softmax(logits.float(), dim=-1)
 
     def _typical_log_prob(
         self, log_probs: torch.Tensor, parent: torch.Tensor, typical: torch.Tensor | None

@@ -6,7 +6,10 @@ Decoder: each code concatenated with the first state s1 and projected ("mixing")
 causal transformer, final LayerNorm, a linear head predicting s (as an offset from s1), a, r, V and the past-end flag.
 
 Both transformers are causal and the codes are in temporal order, so the first n codes decode the first n*L steps
-exactly, whatever follows: the planner decodes code by code with a key/value cache.
+exactly, whatever follows: the planner decodes code by code with a key/value cache. For it the VQ-VAE offers
+incremental decoding by code index (:meth:`TrajectoryVQVAE.decoding_context`, :meth:`~TrajectoryVQVAE.decode_step`),
+the objective's columns of the head alone (:meth:`~TrajectoryVQVAE.objective_head`) and the tail of :meth:`decode`
+(:meth:`~TrajectoryVQVAE.features_to_steps`), so that the search never reads the decoder's internals.
 """
 
 from __future__ import annotations
@@ -101,6 +104,49 @@ class EMAVectorQuantizer(nn.Module):
 
 
 @dataclass
+class DecodingContext:
+    """The decoder's mixing layer split for incremental decoding of N observations' candidates.
+
+    ``mix([e_z, s]) = W_z e_z + W_s s + b``: the per-code table and the per-observation term are computed once per plan
+    (in float32, so that their sum rounds like the layer's own output) instead of one matmul over [code, state] for every
+    candidate and step.
+
+    :param code_terms: ``W_z e_z`` of every code (K, width), float32
+    :param observation_terms: ``W_s s + b`` of every observation (N, width), float32
+    """
+
+    code_terms: torch.Tensor
+    observation_terms: torch.Tensor
+
+
+class ObjectiveHead:
+    """The decoder head's reward, value and flag rows alone: what a planner scores a decoded step with.
+
+    Computing 3 of the head's ``token_dim`` outputs during a search keeps its cost independent of the token size.
+
+    :param head: the VQ-VAE's head (a linear layer over decoder features)
+    :param layout: the token layout (which rows of the head are reward, value and flag)
+    :param token_mean: per-column mean to de-normalise reward and value (token_dim,)
+    :param token_std: per-column std (token_dim,)
+    :param float32: compute in float32 whatever the head's dtype (see ``PlannerConfig.float32_objective``)
+    """
+
+    def __init__(
+        self, head: nn.Module, layout: TokenLayout, token_mean: torch.Tensor, token_std: torch.Tensor, float32: bool = False
+    ) -> None:
+        columns = layout.objective_columns
+        self.weight, self.bias = head.weight[columns], head.bias[columns]
+        if float32:
+            self.weight, self.bias = self.weight.float(), self.bias.float()
+        self.mean, self.std = token_mean[columns[:2]], token_std[columns[:2]]
+
+    def __call__(self, features: torch.Tensor) -> torch.Tensor:
+        """De-normalised reward, value and flag probability (..., 3), float32, of decoder features (..., width)."""
+        out = F.linear(features.to(self.weight.dtype), self.weight, self.bias).float()
+        return torch.cat([out[..., :2] * self.std + self.mean, torch.sigmoid(out[..., 2:])], dim=-1)
+
+
+@dataclass
 class VQVAEOutput:
     """Reconstruction and auxiliary quantities of one VQ-VAE forward pass."""
 
@@ -170,13 +216,56 @@ class TrajectoryVQVAE(nn.Module):
         n = codes.shape[1]
         state = first_observation[:, None, :].expand(-1, n, -1)
         mixed = self.mix(torch.cat([codes, state.to(codes.dtype)], dim=-1))
-        tiled = mixed.repeat_interleave(self.latent_step, dim=1)
+        return self.features_to_steps(self._decode_mixed(mixed, cache), first_observation)
+
+    def _decode_mixed(self, mixed: torch.Tensor, cache: KVCache | None) -> torch.Tensor:
+        """Decoder features (B, n * L, width) of mixed codes (B, n, width): each tiled L times, positions added.
+
+        The positions continue after those the cache holds (if any).
+        """
+        rows, n, width = mixed.shape
         start = cache.length if cache is not None else 0
-        features = self.decoder(tiled + self.decoder_pos[:, start : start + tiled.shape[1]], cache)
+        positions = self.decoder_pos[0, start : start + n * self.latent_step].view(n, self.latent_step, width)
+        tiled = (mixed[:, :, None, :] + positions).view(rows, n * self.latent_step, width)
+        return self.decoder(tiled, cache)
+
+    def features_to_steps(self, features: torch.Tensor, first_observation: torch.Tensor) -> torch.Tensor:
+        """Decoded steps (B, T, token_dim) of decoder features (B, T, width): the head, with states as offsets from s1.
+
+        :param features: final decoder features
+        :param first_observation: s1 (B, S)
+        :return: normalised s, a, r, V and the flag logit (the output of :meth:`decode`)
+        """
         out = self.head(features)
-        # states are predicted as offsets from the first state
         observation = out[..., self.layout.observation] + first_observation[:, None, :]
         return torch.cat([observation, out[..., self.layout.observation.stop :]], dim=-1)
+
+    def decoding_context(self, first_observation: torch.Tensor) -> DecodingContext:
+        """What :meth:`decode_step` needs of N observations s1 (N, S): the mixing layer's code and state terms."""
+        weight, code_dim = self.mix.weight.float(), self.quantizer.code_dim
+        code_terms = self.quantizer.embedding.float() @ weight[:, :code_dim].t()
+        return DecodingContext(code_terms, F.linear(first_observation.float(), weight[:, code_dim:], self.mix.bias.float()))
+
+    def decode_step(
+        self, codes: torch.Tensor, context: DecodingContext, observation_index: torch.Tensor, cache: KVCache | None = None
+    ) -> torch.Tensor:
+        """Decoder features (rows, m * L, width) of code indices (rows, m), the steps after those the cache holds.
+
+        The incremental form of :meth:`decode` up to its head (:meth:`features_to_steps` finishes it): row j decodes
+        from observation ``observation_index[j]`` of ``context``. With a cache holding the first codes' steps (each row's
+        own), ``codes`` are only the new ones; without one they are the whole sequence.
+
+        :param codes: code indices (rows, m)
+        :param context: :meth:`decoding_context` of the observations
+        :param observation_index: the observation of every row (rows,)
+        :param cache: the decoder's key/value cache (:meth:`new_decoder_cache`), extended in place
+        """
+        mixed = context.code_terms[codes] + context.observation_terms[observation_index, None, :]
+        return self._decode_mixed(mixed.to(self.decoder_pos.dtype), cache)
+
+    def objective_head(self, token_mean: torch.Tensor, token_std: torch.Tensor, float32: bool = False) -> ObjectiveHead:
+        """The head's reward / value / flag rows, de-normalised with the token statistics (see :class:`ObjectiveHead`)."""
+        return ObjectiveHead(self.head, self.layout, token_mean, token_std, float32)
 
     def new_decoder_cache(self) -> KVCache:
         return self.decoder.new_cache(self.sequence_length)
