@@ -108,7 +108,7 @@ def write_readme(
 ) -> None:
     """The README of the exported model: where it came from, what it is, how it was exported."""
     policy = model.policy
-    arch, config = policy.architecture, policy.planner_config
+    arch, config = policy.architecture, policy.planning
     command = "(not a zoo run: no command.txt)"
     if run is not None and (run.path / "command.txt").is_file():
         # a resumed run appends a line per session

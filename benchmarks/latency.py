@@ -204,8 +204,8 @@ class TrainedModel:
         The model's other planning settings (alpha, beta, the threshold rule) are its own.
         """
         policy = TAP.load(self.path, device="cpu", allow_pickle=self.allow_pickle).policy
-        policy.planner_config = dataclasses.replace(
-            policy.planner_config, horizon=BASE["horizon"], beam_width=BASE["beam"], expansion=BASE["expansion"]
+        policy.planning = dataclasses.replace(
+            policy.planning, horizon=BASE["horizon"], beam_width=BASE["beam"], expansion=BASE["expansion"]
         )
         policy.mixed_precision = precision == "bf16"
         return policy.eval()
@@ -501,9 +501,9 @@ DESIGN_VARIANTS = {
 def design_variant(policy: TAPPolicy, variant: str) -> None:
     """Apply a :data:`DESIGN_VARIANTS` change to a freshly built policy (undone by :func:`undo_design_variant`)."""
     if variant == "no-cache":
-        policy.planner_config = dataclasses.replace(policy.planner_config, use_cache=False)
+        policy.planning = dataclasses.replace(policy.planning, use_cache=False)
     elif variant == "no-dedup":
-        policy.planner_config = dataclasses.replace(policy.planner_config, deduplicate=False)
+        policy.planning = dataclasses.replace(policy.planning, deduplicate=False)
     elif variant in ("plain-attention", "sdpa-attention"):
         # fp32 CPU inference takes the fused kernel from FUSED_MIN_KEYS keys on: force one path for every call
         transformer_module.FUSED_MIN_KEYS = 10**9 if variant == "plain-attention" else 0
@@ -583,7 +583,7 @@ def tt_sweep(max_seconds: float, rows: list[dict]) -> None:
             n_layer=settings["layers"],
             n_head=settings["heads"],
             beam_width=settings["beam"],
-            n_expand=settings["expansion"],
+            expansion=settings["expansion"],
             horizon=settings["horizon"],
         )
         # a few decisions: they take seconds to minutes; one untimed warm-up where that is cheap
@@ -661,7 +661,7 @@ def accuracy_check(n_observations: int, trained: TrainedModel | None) -> dict[st
 
 def fp32_objective(policy: TAPPolicy, observation: torch.Tensor, codes: torch.Tensor) -> tuple[float, float]:
     """(predicted return, Eq. 4 objective) of ``codes`` under the fp32 model, computed from one full decode."""
-    config = policy.planner_config
+    config = policy.planning
     with torch.inference_mode():
         normalized = policy.normalize_observation(observation.float())
         decoded = policy.vqvae.decode(policy.vqvae.quantizer.lookup(codes), normalized)

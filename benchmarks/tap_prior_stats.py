@@ -35,7 +35,7 @@ def run_stats(run_path: Path, n_states: int, seed: int) -> dict[str, float | str
     datasets = list(run.args()["datasets"])
     # allow_pickle: the study's own run directories, some saved before the JSON model format existed
     model = TAP.load(str(run.final_model(dataset_slug(datasets))), device="cpu", allow_pickle=True)
-    policy, config = model.policy, model.planner_config
+    policy, config = model.policy, model.planning
     episodes = load_episodes(datasets)
     rows = np.random.default_rng(seed).choice(episodes.observation_rows(), n_states, replace=False)
     observations = torch.as_tensor(episodes.observations[rows], dtype=torch.float32)

@@ -42,14 +42,14 @@ def model(request: pytest.FixtureRequest, tiny_dataset_id: str) -> OfflineAlgori
 
 
 def config_of(model: OfflineAlgorithm) -> Any:
-    return model.planner_config if isinstance(model, TAP) else model.policy.planner
+    return model.planning
 
 
 def snapshot(model: OfflineAlgorithm) -> dict[str, Any]:
     """Everything set_planning may change (copied)."""
     state: dict[str, Any] = {"config": asdict(config_of(model)), "policy_seed": model.policy.planning_seed}
     if isinstance(model, TAP):
-        assert model.policy.planner_config == model.planner_config
+        assert model.policy.planning is model.planning
         state.update(replan_every=model.replan_every, seed=model.planning_seed, plans=model._plan_actions is None)
     else:
         state.update(policy_kwargs=copy.deepcopy(model.policy_kwargs))
@@ -84,7 +84,7 @@ def small(model: OfflineAlgorithm) -> bool:
     config = config_of(model)
     if isinstance(model, TAP):
         return config.beam_width * config.expansion <= 64 and config.n_samples <= 64
-    return config.horizon <= 4 and config.beam_width * config.n_expand <= 32
+    return config.horizon <= 4 and config.beam_width * config.expansion <= 32
 
 
 def assert_refused_clearly(error: ValueError, changes: dict[str, Any]) -> None:
@@ -131,7 +131,7 @@ VALID: dict[type[OfflineAlgorithm], dict[str, st.SearchStrategy[Any]]] = {
     TT: {
         "horizon": integers(1, 3),
         "beam_width": integers(1, 4),
-        "n_expand": integers(1, 3),
+        "expansion": integers(1, 3),
         "max_context_transitions": integers(2, 3),
         "temperature": st.one_of(st.floats(0.05, 10.0), integers(1, 3)),
         **{f"k_{kind}": st.one_of(st.none(), integers(1, 10)) for kind in ("obs", "act", "reward")},

@@ -107,10 +107,10 @@ def test_every_algorithm_round_trips_in_the_json_format(
     assert loaded.policy_kwargs == model.policy_kwargs and loaded.batch_size == model.batch_size
     assert loaded.num_timesteps == 4 and loaded.lr_schedule(0.3) == model.lr_schedule(0.3)
     if algorithm is TAP:
-        assert loaded.planner_config == model.planner_config and loaded.planner_config.ood_threshold == "horizon"
+        assert loaded.planning == model.planning and loaded.planning.ood_threshold == "horizon"
         assert loaded.policy.planning_seed == 5 and loaded.prior_start_update == model.prior_start_update
     elif algorithm is TT:
-        assert loaded.policy.planner == model.policy.planner and loaded.policy.planning_seed == 5
+        assert loaded.policy.planning == model.policy.planning and loaded.policy.planning_seed == 5
     else:
         assert loaded.reward_scale == model.reward_scale
 

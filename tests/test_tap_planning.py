@@ -24,7 +24,7 @@ def make_policy(**planner_kwargs) -> TAPPolicy:
         spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32),
         spaces.Box(-1.0, 1.0, (ACT_DIM,), np.float32),
         lambda _: 1e-3,
-        planner=config,
+        planning=config,
         **TINY,
     )
     token_dim = OBS_DIM + ACT_DIM + 3
@@ -42,7 +42,7 @@ def test_cached_and_uncached_planners_agree(planner: str) -> None:
     policy = make_policy(planner=planner, n_samples=16)
     observations = torch.randn(3, OBS_DIM)
     cached = policy.plan(observations, deterministic=True)
-    policy.planner_config.use_cache = False
+    policy.planning.use_cache = False
     uncached = policy.plan(observations, deterministic=True)
     assert torch.equal(cached.codes, uncached.codes)
     torch.testing.assert_close(cached.trajectory, uncached.trajectory, atol=1e-4, rtol=1e-4)
@@ -147,7 +147,7 @@ def test_sampling_follows_the_distribution() -> None:
 def test_bad_planner_settings_are_rejected(settings: dict, message: str) -> None:
     policy = make_policy()
     for key, value in settings.items():
-        setattr(policy.planner_config, key, value)
+        setattr(policy.planning, key, value)
     with pytest.raises(ValueError, match=message):
         policy.plan(torch.zeros(1, OBS_DIM))
 

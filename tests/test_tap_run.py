@@ -82,7 +82,7 @@ def test_save_load_round_trip_gives_identical_actions(tiny_dataset_id: str, tmp_
     loaded = TAP.load(tmp_path / "tap.zip")  # no dataset needed
     after, _ = loaded.predict(observations, deterministic=True)
     np.testing.assert_array_equal(before, after)
-    assert loaded.policy.planner_config == model.policy.planner_config
+    assert loaded.policy.planning == model.policy.planning
     torch.testing.assert_close(loaded.policy.token_std, model.policy.token_std)
     assert loaded.dataset_ids == [tiny_dataset_id]
     # SB3's policy-only save / load gives the same plans (normalisation and planner settings travel with it)
@@ -119,12 +119,12 @@ def test_set_planning_changes_the_search_and_is_saved(tiny_dataset_id: str, tmp_
     model.set_planning(horizon=3, beam_width=8, ood_weight=10.0, replan_every=2)
     model.predict(observation, deterministic=True)
     assert model.policy.last_plan.trajectory.shape[1] == 3  # the new horizon plans 3 steps
-    assert model.policy.planner_config.beam_width == 8 and model.replan_every == 2
+    assert model.policy.planning.beam_width == 8 and model.replan_every == 2
     model.save(tmp_path / "tap.zip")
     loaded = TAP.load(tmp_path / "tap.zip")
-    assert loaded.policy.planner_config == model.policy.planner_config and loaded.replan_every == 2
+    assert loaded.policy.planning == model.policy.planning and loaded.replan_every == 2
     # bad settings are refused as a whole: nothing changes
-    before = loaded.policy.planner_config
+    before = loaded.policy.planning
     with pytest.raises(ValueError, match=r"unknown planning setting.*beam_widht.*expected some of: horizon"):
         loaded.set_planning(beam_width=16, beam_widht=16)
     with pytest.raises(ValueError, match="horizon must be a positive multiple of latent_step=3, got 4"):
@@ -136,14 +136,14 @@ def test_set_planning_changes_the_search_and_is_saved(tiny_dataset_id: str, tmp_
     # V was trained with TAP's discount: the planner may not use another one
     with pytest.raises(ValueError, match="discount cannot be changed after training"):
         loaded.set_planning(discount=0.9)
-    assert loaded.policy.planner_config == before and loaded.replan_every == 2
+    assert loaded.policy.planning == before and loaded.replan_every == 2
 
 
 def test_planning_settings_given_to_load_are_applied(tiny_dataset_id: str, tmp_path: Path) -> None:
     model = tiny_tap(tiny_dataset_id)
     model.save(tmp_path / "tap.zip")
     loaded = TAP.load(tmp_path / "tap.zip", beam_width=3, ood_weight=1.0, replan_every=2)
-    assert (loaded.planner_config.beam_width, loaded.policy.planner_config.ood_weight) == (3, 1.0)
+    assert (loaded.planning.beam_width, loaded.policy.planning.ood_weight) == (3, 1.0)
     assert loaded.replan_every == 2 and "beam_width" not in vars(loaded)
     loaded.predict(np.zeros(loaded.policy.obs_dim, np.float32), deterministic=True)
     assert loaded.policy.last_plan.codes.shape == (1, 2)

@@ -51,16 +51,16 @@ def test_deduplicated_search_on_trained_weights_is_the_search_with_every_copy(
     bf16 (the benchmark's headline setting) too: each row's numbers do not depend on how many rows a batch holds
     (measured here: identical plans on 20 observations); a CPU whose kernels made them depend could flip near-ties.
     """
-    policy, saved, saved_precision = trained_policy, trained_policy.planner_config, trained_policy.mixed_precision
+    policy, saved, saved_precision = trained_policy, trained_policy.planning, trained_policy.mixed_precision
     observations = observations_near_the_data(policy, n_envs)
     plans = {}
     try:
         policy.mixed_precision = precision == "bf16"
         for deduplicate in (True, False):
-            policy.planner_config = dataclasses.replace(saved, deduplicate=deduplicate, use_cache=use_cache)
+            policy.planning = dataclasses.replace(saved, deduplicate=deduplicate, use_cache=use_cache)
             plans[deduplicate] = policy.plan(observations, deterministic=True)
     finally:
-        policy.planner_config, policy.mixed_precision = saved, saved_precision
+        policy.planning, policy.mixed_precision = saved, saved_precision
     deduplicated, every_copy = plans[True], plans[False]
     assert torch.equal(deduplicated.codes, every_copy.codes)
     actions = slice(policy.obs_dim, policy.obs_dim + policy.action_dim)

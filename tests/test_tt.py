@@ -18,7 +18,7 @@ OBS_DIM, ACT_DIM = 3, 2
 D = OBS_DIM + ACT_DIM + 2
 TINY = dict(n_embd=16, n_layer=2, n_head=2, n_bins=12, dropout=0.0, sequence_length=6)
 TINY_TRAIN = dict(n_embd=32, n_layer=2, n_head=2, n_bins=20, sequence_length=4, max_context_transitions=3)
-TINY_PLAN = dict(horizon=4, beam_width=4, n_expand=2)
+TINY_PLAN = dict(horizon=4, beam_width=4, expansion=2)
 
 
 @pytest.fixture(autouse=True)
@@ -33,7 +33,7 @@ def single_thread() -> Iterator[None]:
 def make_policy(dtype: torch.dtype = torch.float64, **kwargs) -> TTPolicy:
     """A random tiny policy with spread-out bins and sharpened heads, so that plans differ between beams."""
     torch.manual_seed(0)
-    settings = {**TINY, "max_context_transitions": 3, "horizon": 6, "beam_width": 4, "n_expand": 3, **kwargs}
+    settings = {**TINY, "max_context_transitions": 3, "horizon": 6, "beam_width": 4, "expansion": 3, **kwargs}
     policy = TTPolicy(
         spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32),
         spaces.Box(-1.0, 1.0, (ACT_DIM,), np.float32),
@@ -110,12 +110,12 @@ def test_cached_and_uncached_plans_are_identical(with_context: bool) -> None:
     context = torch.randint(TINY["n_bins"], (2, 2 * D)) if with_context else None
     results = []
     for use_cache in (True, False):
-        policy.planner.use_cache = use_cache
+        policy.planning.use_cache = use_cache
         generator = torch.Generator().manual_seed(3)
         results.append(policy.plan(observations, generator=generator, context=context))
         results[-1] += (generator.get_state(),)
     (cached_actions, cached, cached_state), (uncached_actions, uncached, uncached_state) = results
-    horizon = policy.planner.horizon
+    horizon = policy.planning.horizon
     assert cached.tokens.shape == (2, horizon * D - OBS_DIM)
     assert torch.equal(cached.tokens, uncached.tokens)
     assert torch.equal(cached_actions, uncached_actions)
@@ -136,12 +136,12 @@ def test_cached_planner_feeds_one_token_per_forward(monkeypatch: pytest.MonkeyPa
     monkeypatch.setattr(model, "features", recording)
     for use_cache in (True, False):
         lengths.clear()
-        policy.planner.use_cache = use_cache
+        policy.planning.use_cache = use_cache
         policy.plan(torch.randn(2, OBS_DIM))
         if use_cache:
             full = [length for length, cached in lengths if length > 1]
             # one full forward for the prefix, then one per crop of the window (at most one per planned transition)
-            assert len(full) <= 1 + policy.planner.horizon and len(full) > 1
+            assert len(full) <= 1 + policy.planning.horizon and len(full) > 1
             assert sum(length == 1 for length, _ in lengths) > 3 * len(full)
             assert all(cached for _, cached in lengths)
         else:
@@ -153,7 +153,7 @@ def test_float32_cached_plan_scores_match_uncached() -> None:
     observations = torch.randn(3, OBS_DIM)
     plans = []
     for use_cache in (True, False):
-        policy.planner.use_cache = use_cache
+        policy.planning.use_cache = use_cache
         plans.append(policy.plan(observations, generator=torch.Generator().manual_seed(1))[1])
     torch.testing.assert_close(plans[0].scores, plans[1].scores, atol=1e-4, rtol=1e-4)
 
@@ -232,7 +232,7 @@ def test_save_load_gives_identical_actions(tiny_dataset_id: str, tmp_path: Path)
     loaded = TT.load(tmp_path / "tt.zip")
     assert loaded._episodes is None  # nothing of the dataset travels with the model
     assert torch.equal(loaded.policy.discretizer.edges, model.policy.discretizer.edges)
-    assert loaded.policy.planner == model.policy.planner
+    assert loaded.policy.planning == model.policy.planning
     np.testing.assert_array_equal(loaded.predict(observations, deterministic=True)[0], actions)
     # SB3's policy-only save / load (for acting; the discretizer edges are buffers of the policy)
     model.policy.save(tmp_path / "tt_policy.pt")
@@ -248,7 +248,7 @@ def test_set_planning_is_used_and_saved(tiny_dataset_id: str, tmp_path: Path) ->
     assert plan.tokens.shape[1] == 2 * model.policy.transition_dim - 4  # two transitions after the observation
     model.save(tmp_path / "tt.zip")
     loaded = TT.load(tmp_path / "tt.zip")
-    assert loaded.policy.planner == model.policy.planner and loaded.policy.planning_seed == 7
+    assert loaded.policy.planning == model.policy.planning and loaded.policy.planning_seed == 7
     with pytest.raises(ValueError, match="discount cannot be changed after training: TT's value tokens"):
         loaded.set_planning(discount=0.9)
     with pytest.raises(ValueError, match=r"beam_width must be an integer, got 3\.0"):
@@ -257,14 +257,14 @@ def test_set_planning_is_used_and_saved(tiny_dataset_id: str, tmp_path: Path) ->
         loaded.set_planning(n_expansion=2)
     with pytest.raises(ValueError, match="temperature must be positive, got 0"):
         loaded.set_planning(horizon=5, temperature=0)
-    assert loaded.policy.planner.horizon == 2  # refused settings change nothing
+    assert loaded.policy.planning.horizon == 2  # refused settings change nothing
     # planning settings given to load go through set_planning
     reloaded = TT.load(tmp_path / "tt.zip", beam_width=2)
-    assert reloaded.policy.planner.beam_width == 2 and reloaded.policy.planner.horizon == 2
+    assert reloaded.policy.planning.beam_width == 2 and reloaded.policy.planning.horizon == 2
 
 
 def test_latency_helper_runs_at_d14_with_random_weights() -> None:
-    policy = random_tt_policy(9, 3, n_embd=32, n_layer=1, n_head=2, n_bins=100, beam_width=4, n_expand=2, horizon=3)
+    policy = random_tt_policy(9, 3, n_embd=32, n_layer=1, n_head=2, n_bins=100, beam_width=4, expansion=2, horizon=3)
     assert policy.transition_dim == 14
     timing = time_tt_decisions(policy, n_decisions=2, n_warmup=1, context_transitions=4)
     assert timing["median_s"] > 0 and len(timing["times_s"]) == len(timing["cpu_times_s"]) == 2

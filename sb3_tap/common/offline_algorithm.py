@@ -46,7 +46,7 @@ from stable_baselines3.common.vec_env import VecEnv, unwrap_vec_normalize
 
 from sb3_tap.common.callbacks import list_checkpoints
 from sb3_tap.common.model_files import ModelFileError, data_to_safe_json, read_model_file, write_model_file
-from sb3_tap.common.policies import OfflinePolicy
+from sb3_tap.common.policies import DEPRECATED_PLANNING_NAMES, OfflinePolicy, PlanningPolicy
 from sb3_tap.common.sampling import ArraySampler
 from sb3_tap.data import EpisodeData, load_episodes, recover_eval_env, resolve_datasets
 from sb3_tap.data.episodes import DatasetLike  # also imported from here by the algorithms
@@ -264,6 +264,7 @@ class OfflineAlgorithm(BaseAlgorithm):
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)
         self.policy = self._make_policy().to(self.device)
+        self._restore_planning_state()
 
     def set_random_seed(self, seed: int | None = None) -> None:
         """SB3's seeding (python, numpy, torch, the action space), and the policy's own random streams (TAP's stochastic
@@ -543,15 +544,44 @@ class OfflineAlgorithm(BaseAlgorithm):
         self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
         self.logger.dump(step=self.num_timesteps)
 
-    def set_planning(self, **changes: Any) -> None:
-        """Change how a trained planner plans, without retraining (planning algorithms override this).
+    @property
+    def planning(self) -> Any:
+        """The planner's settings dataclass (its policy's: one object, changed by :meth:`set_planning`); None for an
+        algorithm that acts with a policy network."""
+        policy = getattr(self, "policy", None)
+        return policy.planning if isinstance(policy, PlanningPolicy) else None
 
-        :param changes: setting name -> new value
-        :raises ValueError: always here: this algorithm acts with a policy network and has no planning settings
+    def set_planning(self, **changes: Any) -> None:
+        """Change how a trained planner plans, without retraining; ``save()`` keeps the new settings.
+
+        The names are those of ``planning_settings`` (the planner's settings dataclass, less the settings fixed after
+        training, and its policy's ``planning_extras`` such as ``planning_seed``); ``load(path, NAME=value)`` takes the
+        same. The settings are checked together before any is applied (:meth:`PlanningPolicy.set_planning`).
+
+        :param changes: setting name -> new value, e.g. ``beam_width=128, ood_weight=100.0``
+        :raises ValueError: for an unknown name or a value the model cannot plan with (nothing is changed then), and
+            always for an algorithm that acts with a policy network (it has no planning settings)
         """
-        raise ValueError(
-            f"{type(self).__name__} acts with a policy network and has no planning settings (given: {', '.join(changes)})"
-        )
+        if not isinstance(self.policy, PlanningPolicy):
+            raise ValueError(
+                f"{type(self).__name__} acts with a policy network and has no planning settings (given: {', '.join(changes)})"
+            )
+        self.policy.set_planning(**changes)
+
+    def _restore_planning_state(self) -> None:
+        """Hand the planning settings given to the constructor or read from a model file (``_planning_state``) to the
+        freshly built policy, and keep a reference to the policy's (one object, saved with the model)."""
+        given = self.__dict__.pop("_planning_state", None)  # the constructor's, replaced by a file's on load
+        state = self._legacy_planning_state() or given  # a file of an earlier version holds its settings elsewhere
+        if not isinstance(self.policy, PlanningPolicy):
+            return
+        if state is not None:
+            self.policy.restore_planning(state)
+        self._planning_state = self.policy.planning_state
+
+    def _legacy_planning_state(self) -> dict[str, Any] | None:
+        """The planning settings of a model file saved before ``_planning_state`` existed (subclasses read them)."""
+        return None
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         """Use ``env`` (wrapped like SB3 wraps envs) for evaluation, e.g. by ``EvalCallback``.
@@ -610,7 +640,11 @@ class OfflineAlgorithm(BaseAlgorithm):
         :raises UnsafeModelFileError: for a file with pickled entries, without ``allow_pickle``
         :raises ModelFileError: for a truncated file or one that is not a model
         """
-        planning = {name: kwargs.pop(name) for name in list(kwargs) if name in cls.planning_settings}
+        names = {
+            *cls.planning_settings,
+            *(old for old, new in DEPRECATED_PLANNING_NAMES.items() if new in cls.planning_settings),
+        }
+        planning = {name: kwargs.pop(name) for name in list(kwargs) if name in names}
         if print_system_info:
             print("== CURRENT SYSTEM INFO ==")
             utils.get_system_info()

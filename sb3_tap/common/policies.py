@@ -1,10 +1,14 @@
-"""The policy base class shared by every algorithm of the package."""
+"""The policy base class shared by every algorithm of the package, and the base of the planning policies (TAP, TT):
+their settings object and the one ``set_planning``."""
 
 from __future__ import annotations
 
+import dataclasses
 import pathlib
 import pickle
-from typing import Any, TypeVar
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch
@@ -13,6 +17,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.utils import ConstantSchedule, get_device
 
 from sb3_tap.common.model_files import UnsafeModelFileError, data_to_safe_json, safe_json_to_data
+from sb3_tap.common.settings import check_seed, rename_deprecated_settings, replace_settings
 
 SelfOfflinePolicy = TypeVar("SelfOfflinePolicy", bound="OfflinePolicy")
 
@@ -183,3 +188,123 @@ class OfflinePolicy(BasePolicy):
             return np.zeros((0, self.action_dim), dtype=self.action_space.dtype), state
         actions, state = super().predict(obs, state, episode_start, deterministic)
         return self.check_actions(actions, obs), state
+
+
+#: Deprecated names of planning settings -> their current names, shared by every planner (TT's ``n_expand`` is the
+#: expansion factor E that TAP calls ``expansion``).
+DEPRECATED_PLANNING_NAMES: dict[str, str] = {"n_expand": "expansion"}
+
+
+def discount_fixed_after_training(values: str) -> dict[str, str]:
+    """The settings a trained planner may not change -> why: the discount its values were trained with.
+
+    :param values: what holds the discount (e.g. "TAP's value targets"), for the error message
+    """
+    return {"discount": f"{values} were computed with it; set it when training"}
+
+
+@dataclass
+class PlanningState:
+    """A planning policy's settings: the planner's settings dataclass and the few that are not the search's own.
+
+    One object, held by the policy and referenced (not copied) by its algorithm, which saves it with the model
+    (``_planning_state``); :meth:`PlanningPolicy.set_planning` changes it in place.
+
+    :param planning: the planner's settings dataclass (``PlannerConfig``, ``BeamSearchConfig``)
+    :param extras: the ``planning_extras`` of the policy by name (``planning_seed``, TAP's ``replan_every``)
+    """
+
+    planning: Any
+    extras: dict[str, int] = field(default_factory=dict)
+
+
+class PlanningPolicy(OfflinePolicy):
+    """A policy that acts by planning: its settings (:class:`PlanningState`) are changed through :meth:`set_planning`.
+
+    The algorithm's ``set_planning``, ``load(path, beam_width=...)`` and ``save`` go through the policy: it is the one
+    holder of the settings.
+
+    :param observation_space: flat Box observation space
+    :param action_space: Box action space
+    :param planning: the planner's settings (an instance of ``planning_config_class``)
+    :param extras: the values of ``planning_extras`` (e.g. ``planning_seed=0``)
+    """
+
+    #: the planner's settings dataclass
+    planning_config_class: ClassVar[type]
+    #: settings beside the dataclass's fields that :meth:`set_planning` takes (read as attributes of the policy)
+    planning_extras: ClassVar[tuple[str, ...]] = ("planning_seed",)
+    #: fields a trained model may not change -> why
+    fixed_after_training: ClassVar[Mapping[str, str]] = {}
+
+    def __init__(self, observation_space: spaces.Space, action_space: spaces.Space, planning: Any, **extras: int) -> None:
+        super().__init__(observation_space, action_space, squash_output=False)
+        if sorted(extras) != sorted(self.planning_extras):
+            raise TypeError(f"expected the planning extras {', '.join(self.planning_extras)}, got {', '.join(extras)}")
+        self.planning_state = PlanningState(planning, dict(extras))
+
+    @property
+    def planning(self) -> Any:
+        """The planner's settings dataclass."""
+        return self.planning_state.planning
+
+    @planning.setter
+    def planning(self, config: Any) -> None:
+        self.planning_state.planning = config
+
+    @property
+    def planning_seed(self) -> int:
+        """Seed of the planner's draws under ``deterministic=True``."""
+        return self.planning_state.extras["planning_seed"]
+
+    @classmethod
+    def planning_setting_names(cls) -> tuple[str, ...]:
+        """The names :meth:`set_planning` takes (besides the deprecated ones of :data:`DEPRECATED_PLANNING_NAMES`)."""
+        fields = [field.name for field in dataclasses.fields(cls.planning_config_class)]
+        return (*[name for name in fields if name not in cls.fixed_after_training], *cls.planning_extras)
+
+    def set_planning(self, **changes: Any) -> None:
+        """Change how the policy plans; the settings are checked together before any is applied.
+
+        :param changes: setting name -> new value: fields of the settings dataclass but ``fixed_after_training``, and
+            the ``planning_extras``
+        :raises ValueError: for an unknown name or a value the model cannot plan with (nothing is changed then)
+        """
+        changes = rename_deprecated_settings(changes, DEPRECATED_PLANNING_NAMES, "planning", stacklevel=4)
+        config = replace_settings(self.planning, changes, "planning", self.planning_extras, self.fixed_after_training)
+        extras = {name: changes.get(name, value) for name, value in self.planning_state.extras.items()}
+        self._apply_planning(PlanningState(config, extras))
+
+    def restore_planning(self, state: PlanningState | Mapping[str, Any]) -> None:
+        """Apply saved settings, checked like :meth:`set_planning` checks them.
+
+        :param state: a :class:`PlanningState`, or ``{"planning": config, <extra>: value, ...}`` (files of earlier
+            versions); extras it lacks keep their values
+        """
+        if not isinstance(state, PlanningState):
+            state = PlanningState(state["planning"], {name: state[name] for name in self.planning_extras if name in state})
+        if not isinstance(state.planning, self.planning_config_class):
+            raise ValueError(
+                f"expected planning settings of type {self.planning_config_class.__name__}, "
+                f"got {type(state.planning).__name__}"
+            )
+        self._apply_planning(PlanningState(state.planning, {**self.planning_state.extras, **state.extras}))
+
+    def _apply_planning(self, state: PlanningState) -> None:
+        """Check the new settings together, then apply them all to the policy's own state (nothing changes on an error)."""
+        self.check_planning(state.planning, state.extras)
+        self.planning_state.planning = state.planning
+        self.planning_state.extras.update({name: int(value) for name, value in state.extras.items()})
+        self.planning_changed()
+
+    def check_planning(self, config: Any, extras: Mapping[str, Any]) -> None:
+        """Raise a ValueError naming expected and given for settings this model cannot plan with (subclasses add the
+        checks that need the model's sizes).
+
+        :param config: the settings dataclass
+        :param extras: the ``planning_extras`` values
+        """
+        check_seed("planning_seed", extras["planning_seed"])
+
+    def planning_changed(self) -> None:
+        """Called after the settings changed (e.g. plans made under the old settings are dropped)."""

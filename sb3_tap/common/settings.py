@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import fields, is_dataclass, replace
 from typing import Any, TypeVar
@@ -39,6 +40,28 @@ def replace_settings(
     if unknown:
         raise ValueError(f"unknown {what} setting(s) {', '.join(unknown)}; expected some of: {', '.join([*known, *also])}")
     return replace(settings, **{name: value for name, value in changes.items() if name in known})
+
+
+def rename_deprecated_settings(
+    changes: Mapping[str, Any], deprecated: Mapping[str, str], what: str, stacklevel: int = 3
+) -> dict[str, Any]:
+    """``changes`` with deprecated setting names replaced by their current names, warning once per name used.
+
+    :param changes: setting name -> value, as a user gave them (keyword arguments, a YAML file, ``-params``)
+    :param deprecated: deprecated name -> current name
+    :param what: what the settings are, for the messages (e.g. "TT planning")
+    :param stacklevel: the warning's stack level (pointing at the user's call)
+    :raises ValueError: when a deprecated name and its current name are both given
+    """
+    renamed = dict(changes)
+    for old, new in deprecated.items():
+        if old not in renamed:
+            continue
+        if new in renamed:
+            raise ValueError(f"{what} setting {old} is the deprecated name of {new}: expected one of them, got both")
+        warnings.warn(f"{what} setting {old} is deprecated, use {new}", DeprecationWarning, stacklevel=stacklevel)
+        renamed[new] = renamed.pop(old)
+    return renamed
 
 
 def is_integer(value: Any) -> bool:

@@ -4,14 +4,16 @@ from __future__ import annotations
 
 import copy
 import time
-from typing import Any
+import warnings
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
 from gymnasium import spaces
 from stable_baselines3.common.type_aliases import Schedule
 
-from sb3_tap.common.policies import OfflinePolicy
+from sb3_tap.common.policies import PlanningPolicy, discount_fixed_after_training
+from sb3_tap.common.settings import is_integer
 from sb3_tap.common.transformer import TransformerConfig, configure_adamw, pack_linears_for_cpu_inference
 from sb3_tap.data import NormalizationStats, TokenLayout
 from sb3_tap.tap.planning import LatentPlanner, Plan, PlannerConfig
@@ -25,7 +27,13 @@ def decision_seed(planning_seed: int, env: int, decision: int) -> int:
     return int(np.random.SeedSequence(entropy).generate_state(1, np.uint64)[0])
 
 
-class TAPPolicy(OfflinePolicy):
+def check_replan_every(replan_every: Any, horizon: int) -> None:
+    """Raise a ValueError naming expected and given unless ``replan_every`` is an integer in [1, horizon]."""
+    if not is_integer(replan_every) or not 1 <= replan_every <= horizon:
+        raise ValueError(f"replan_every must be an integer in [1, horizon={horizon}], got {replan_every!r}")
+
+
+class TAPPolicy(PlanningPolicy):
     """Networks of the Trajectory Autoencoding Planner; ``predict`` plans in the latent space.
 
     Defaults are the paper's locomotion configuration.
@@ -47,11 +55,17 @@ class TAPPolicy(OfflinePolicy):
     :param prior_n_embd: width of the prior (default: ``n_embd``)
     :param weight_decay: AdamW weight decay on linear weights
     :param betas: AdamW betas
-    :param planner: planner settings (horizon, beam width, ...)
+    :param planning: planner settings (horizon, beam width, ...; :meth:`set_planning` changes them)
     :param planning_seed: seed of the planner's draws under ``deterministic=True``
     :param mixed_precision: plan under bfloat16 autocast
+    :param replan_every: actions of a plan each env executes before it plans again (1: replan every step)
+    :param planner: deprecated name of ``planning`` (policy files saved before the rename)
     """
 
+    planning_config_class: ClassVar[type] = PlannerConfig
+    planning_extras: ClassVar[tuple[str, ...]] = ("replan_every", "planning_seed")
+    fixed_after_training = discount_fixed_after_training("TAP's value targets")
+    planning: PlannerConfig
     token_mean: torch.Tensor  # buffers
     token_std: torch.Tensor
 
@@ -74,11 +88,19 @@ class TAPPolicy(OfflinePolicy):
         prior_n_embd: int | None = None,
         weight_decay: float = 0.1,
         betas: tuple[float, float] = (0.9, 0.95),
-        planner: PlannerConfig | None = None,
+        planning: PlannerConfig | None = None,
         planning_seed: int = 0,
         mixed_precision: bool = False,
+        replan_every: int = 1,
+        planner: PlannerConfig | None = None,
     ) -> None:
-        super().__init__(observation_space, action_space, squash_output=False)
+        if planner is not None:
+            if planning is not None:
+                raise ValueError("planner is the deprecated name of planning: expected one of them, got both")
+            warnings.warn("TAPPolicy(planner=...) is deprecated, use planning=...", DeprecationWarning, stacklevel=2)
+            planning = planner
+        planning = planning if planning is not None else PlannerConfig()
+        super().__init__(observation_space, action_space, planning, replan_every=replan_every, planning_seed=planning_seed)
         self.architecture = dict(
             n_layer=n_layer,
             n_head=n_head,
@@ -95,8 +117,6 @@ class TAPPolicy(OfflinePolicy):
             weight_decay=weight_decay,
             betas=betas,
         )
-        self.planner_config = planner if planner is not None else PlannerConfig()
-        self.planning_seed = planning_seed
         self.mixed_precision = mixed_precision
         transformer = TransformerConfig(n_layer, n_head, n_embd, sequence_length, dropout)
         self.vqvae = TrajectoryVQVAE(
@@ -128,11 +148,36 @@ class TAPPolicy(OfflinePolicy):
         data = super()._get_constructor_parameters()
         data.update(
             self.architecture,
-            planner=self.planner_config,
+            planning=self.planning,
             planning_seed=self.planning_seed,
             mixed_precision=self.mixed_precision,
+            replan_every=self.replan_every,
         )
         return data
+
+    @property
+    def replan_every(self) -> int:
+        """Actions of a plan each env executes before it plans again."""
+        return self.planning_state.extras["replan_every"]
+
+    @property
+    def planner_config(self) -> PlannerConfig:
+        """Deprecated name of :attr:`planning`."""
+        warnings.warn("TAPPolicy.planner_config is deprecated, use planning", DeprecationWarning, stacklevel=2)
+        return self.planning
+
+    @planner_config.setter
+    def planner_config(self, config: PlannerConfig) -> None:
+        warnings.warn("TAPPolicy.planner_config is deprecated, use planning", DeprecationWarning, stacklevel=2)
+        self.planning = config
+
+    def check_planning(self, config: Any, extras: dict[str, Any]) -> None:
+        """The settings' own checks, with the model's latent step, codebook and window; ``replan_every`` within H."""
+        if not isinstance(config, PlannerConfig):
+            raise ValueError(f"expected PlannerConfig planning settings, got {type(config).__name__}")
+        config.validate(self.vqvae.latent_step, self.prior.n_codes, self.vqvae.sequence_length)
+        check_replan_every(extras["replan_every"], config.horizon)
+        super().check_planning(config, extras)
 
     @property
     def layout(self) -> TokenLayout:
@@ -174,9 +219,9 @@ class TAPPolicy(OfflinePolicy):
                     pack_linears_for_cpu_inference(copy.deepcopy(self.prior).to(torch.bfloat16).eval()),
                 )
             vqvae, prior = self._bf16_modules
-            if self.planner_config.float32_objective:
+            if self.planning.float32_objective:
                 prior = self.prior  # the penalty's log-probabilities in float32 (see PlannerConfig.float32_objective)
-        return LatentPlanner(vqvae, prior, self.token_mean, self.token_std, self.planner_config)
+        return LatentPlanner(vqvae, prior, self.token_mean, self.token_std, self.planning)
 
     def set_training_mode(self, mode: bool) -> None:
         if mode:
@@ -206,7 +251,7 @@ class TAPPolicy(OfflinePolicy):
         stream seeded by (``planning_seed``, env, decision number in the env's episode); without it every observation
         starts from ``planning_seed``.
         """
-        if deterministic and self.planner_config.stream_per_decision:
+        if deterministic and self.planning.stream_per_decision:
             envs = np.arange(n) if envs is None else np.asarray(envs, dtype=np.int64).reshape(-1)
             if len(envs) != n:
                 raise ValueError(f"expected one env index per observation ({n}), got {len(envs)}")

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import fields
 from typing import Any, ClassVar
 
 import numpy as np
@@ -23,19 +22,14 @@ from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.common.utils import update_learning_rate
 
 from sb3_tap.common.offline_algorithm import DatasetLike, OfflineAlgorithm
-from sb3_tap.common.policies import OfflinePolicy
+from sb3_tap.common.policies import OfflinePolicy, PlanningState
 from sb3_tap.common.sampling import ArraySampler
 from sb3_tap.common.schedules import LR_SCHEDULES, check_warmup, stage_learning_rate, warmup_updates
-from sb3_tap.common.settings import check_choice, check_seed, is_integer, is_number, replace_settings
+from sb3_tap.common.settings import check_choice, is_integer, is_number
 from sb3_tap.data import EpisodeData, TrajectoryWindows
 from sb3_tap.data.windows import REWARD_STATS, TERMINAL_REWARDS
 from sb3_tap.tap.planning import PlannerConfig
 from sb3_tap.tap.policies import TAPPolicy
-
-
-def _check_replan_every(replan_every: int, horizon: int) -> None:
-    if not is_integer(replan_every) or not 1 <= replan_every <= horizon:
-        raise ValueError(f"replan_every must be an integer in [1, horizon={horizon}], got {replan_every!r}")
 
 
 def _check_prior_start(prior_start: float | int) -> None:
@@ -69,10 +63,16 @@ def _check_training_options(
         raise ValueError(f"termination_oversampling must be a finite number >= 1, got {termination_oversampling!r}")
 
 
-# Planning settings a trained model may not change: TAP's value targets (and so V in the objective) used this discount.
-_FIXED_AFTER_TRAINING = {"discount": "TAP's value targets were computed with it; set it when training"}
 # Arguments TAP hands its policy itself: in policy_kwargs they would clash.
-_POLICY_ARGUMENTS = ("latent_step", "sequence_length", "planner", "planning_seed", "mixed_precision")
+_POLICY_ARGUMENTS = (
+    "latent_step",
+    "sequence_length",
+    "planning",
+    "planner",
+    "planning_seed",
+    "replan_every",
+    "mixed_precision",
+)
 
 
 class TAP(OfflineAlgorithm):
@@ -137,11 +137,7 @@ class TAP(OfflineAlgorithm):
     """
 
     policy_aliases: ClassVar[dict[str, type[OfflinePolicy]]] = {"MlpPolicy": TAPPolicy}
-    planning_settings: ClassVar[tuple[str, ...]] = (
-        *(field.name for field in fields(PlannerConfig) if field.name not in _FIXED_AFTER_TRAINING),
-        "replan_every",
-        "planning_seed",
-    )
+    planning_settings: ClassVar[tuple[str, ...]] = TAPPolicy.planning_setting_names()
     policy: TAPPolicy
 
     def __init__(
@@ -196,7 +192,7 @@ class TAP(OfflineAlgorithm):
         self.terminal_reward, self.reward_stats, self.loss_weighting = terminal_reward, reward_stats, loss_weighting
         self.learning_rate_schedule, self.warmup = learning_rate_schedule, warmup
         self.termination_oversampling, self.flag_truncations = termination_oversampling, bool(flag_truncations)
-        self.planner_config = PlannerConfig(
+        planning = PlannerConfig(
             horizon=horizon,
             beam_width=beam_width,
             expansion=expansion,
@@ -211,7 +207,8 @@ class TAP(OfflineAlgorithm):
             float32_objective=float32_objective,
             stream_per_decision=stream_per_decision,
         )
-        self.replan_every, self.planning_seed = replan_every, planning_seed
+        # handed to the policy when it is built (OfflineAlgorithm._restore_planning_state): it holds them from then on
+        self._planning_state = PlanningState(planning, {"replan_every": replan_every, "planning_seed": planning_seed})
         self.prior_start_update: int | None = None
         #: One past the prior stage's last update under the "cosine" schedule (the first learn's total that exceeds
         #: ``prior_start_update``); the VQ-VAE stage ends at ``prior_start_update``.
@@ -228,25 +225,46 @@ class TAP(OfflineAlgorithm):
             raise ValueError(
                 f"sequence_length must be a positive multiple of latent_step={self.latent_step}, got {self.sequence_length}"
             )
-        _check_replan_every(self.replan_every, self.planner_config.horizon)
         clashes = sorted(set(_POLICY_ARGUMENTS) & set(self.policy_kwargs))
         if clashes:
             raise ValueError(
                 f"policy_kwargs may not set {', '.join(clashes)}: pass them to TAP itself (TAP({clashes[0]}=...))"
             )
-        n_codes = self.policy_kwargs.get("n_codes", 512)
-        self.planner_config.validate(self.latent_step, n_codes, self.sequence_length)
         return self.policy_class(
             self.observation_space,
             self.action_space,
             self.lr_schedule,
             latent_step=self.latent_step,
             sequence_length=self.sequence_length,
-            planner=self.planner_config,
-            planning_seed=self.planning_seed,
             mixed_precision=self.mixed_precision,
             **self.policy_kwargs,
         )
+
+    def _legacy_planning_state(self) -> dict[str, Any] | None:
+        """Files saved before the policy held the settings: the algorithm's planner_config, replan_every, planning_seed."""
+        if "planner_config" not in self.__dict__:
+            return None
+        state = {"planning": self.__dict__.pop("planner_config")}
+        for name in ("replan_every", "planning_seed"):
+            if name in self.__dict__:
+                state[name] = self.__dict__.pop(name)
+        return state
+
+    @property
+    def planner_config(self) -> PlannerConfig:
+        """Deprecated name of :attr:`planning`."""
+        warnings.warn("TAP.planner_config is deprecated, use planning", DeprecationWarning, stacklevel=2)
+        return self.policy.planning
+
+    @property
+    def replan_every(self) -> int:
+        """Actions of a plan each env executes before it plans again (the policy's; :meth:`set_planning` changes it)."""
+        return self.policy.replan_every
+
+    @property
+    def planning_seed(self) -> int:
+        """Seed of the planner under ``deterministic=True`` (the policy's; :meth:`set_planning` changes it)."""
+        return self.policy.planning_seed
 
     def _make_sampler(self, episodes: EpisodeData) -> ArraySampler:
         stats = self.policy.normalization() if self._normalization_fitted else None
@@ -441,7 +459,7 @@ class TAP(OfflineAlgorithm):
         n_envs = len(batch)
         if self._plan_actions is None or self._plan_steps is None or len(self._plan_actions) != n_envs:
             action_dim = self.policy.action_dim
-            self._plan_actions = np.zeros((n_envs, self.planner_config.horizon, action_dim), dtype=np.float32)
+            self._plan_actions = np.zeros((n_envs, self.policy.planning.horizon, action_dim), dtype=np.float32)
             self._plan_steps = np.full(n_envs, self.replan_every)
         due = self._plan_steps >= self.replan_every
         if episode_start is not None:
@@ -470,24 +488,15 @@ class TAP(OfflineAlgorithm):
 
         For the paper's planning ablations and for trading decision time against search: any
         :class:`~sb3_tap.tap.planning.PlannerConfig` field but ``discount`` (``horizon``, ``beam_width``, ``expansion``,
-        ``ood_weight``, ``prob_threshold``, ``planner``, ``n_samples``, ``without_replacement``, ``use_cache``: the
+        ``ood_weight``, ``prob_threshold``, ``planner``, ``n_samples``, ``without_replacement``, ``use_cache``, ...: the
         discount is the one TAP's value targets were computed with) and ``replan_every``, ``planning_seed``; the same
-        names can be given to ``TAP.load``. The settings are checked together before any is applied.
+        names can be given to ``TAP.load``. The settings are checked together before any is applied. Plans being
+        executed (``replan_every > 1``) are dropped: every env plans again at its next decision.
 
         :param changes: setting name -> new value, e.g. ``beam_width=128, ood_weight=100.0``
         :raises ValueError: for an unknown name or a value the model cannot plan with (nothing is changed then)
         """
-        config = replace_settings(
-            self.planner_config, changes, "planning", ("replan_every", "planning_seed"), _FIXED_AFTER_TRAINING
-        )
-        config.validate(self.latent_step, self.policy.prior.n_codes, self.sequence_length)
-        replan_every = changes.get("replan_every", self.replan_every)
-        _check_replan_every(replan_every, config.horizon)
-        if "planning_seed" in changes:
-            check_seed("planning_seed", changes["planning_seed"])
-        self.planner_config = self.policy.planner_config = config
-        self.replan_every = replan_every
-        self.planning_seed = self.policy.planning_seed = int(changes.get("planning_seed", self.planning_seed))
+        super().set_planning(**changes)
         self._plan_actions = self._plan_steps = None  # plans made under the old settings are not continued
 
     def _record_planning(self) -> None:

@@ -23,7 +23,7 @@ def random_tt_policy(obs_dim: int, act_dim: int, device: torch.device | str = "c
     :param obs_dim: observation size S
     :param act_dim: action size A (tokens per transition: D = S + A + 2)
     :param device: torch device
-    :param policy_kwargs: :class:`TTPolicy` arguments (``n_embd``, ``n_layer``, ``beam_width``, ``n_expand``, ...)
+    :param policy_kwargs: :class:`TTPolicy` arguments (``n_embd``, ``n_layer``, ``beam_width``, ``expansion``, ...)
     :return: the policy
     """
     observation_space = spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)

@@ -37,7 +37,8 @@ class BeamSearchConfig:
 
     :param horizon: planned steps H
     :param beam_width: beams kept per step B
-    :param n_expand: candidates sampled per beam and step E
+    :param expansion: candidates sampled per beam and step E (TT's ``n_expand``, a deprecated alias in
+        ``TTPolicy`` and ``set_planning``)
     :param discount: gamma of the score
     :param max_context_transitions: transitions the model sees (the window is cropped to ``K * D - 1`` tokens)
     :param temperature: softmax temperature of every sampled token
@@ -52,7 +53,7 @@ class BeamSearchConfig:
 
     horizon: int = 15
     beam_width: int = 128
-    n_expand: int = 2
+    expansion: int = 2
     discount: float = 0.99
     max_context_transitions: int = 5
     temperature: float = 1.0
@@ -68,17 +69,17 @@ class BeamSearchConfig:
         """Raise a ValueError naming expected and given for settings the model cannot plan with."""
         check_setting_types(
             self,
-            integers=("horizon", "beam_width", "n_expand", "max_context_transitions", "k_obs", "k_act", "k_reward"),
+            integers=("horizon", "beam_width", "expansion", "max_context_transitions", "k_obs", "k_act", "k_reward"),
             numbers=("discount", "temperature", "cdf_obs", "cdf_act", "cdf_reward"),
             flags=("use_cache",),
             optional=("k_obs", "k_act", "k_reward", "cdf_obs", "cdf_act", "cdf_reward"),
         )
         if not 0.0 < self.discount <= 1.0:
             raise ValueError(f"discount must be in (0, 1], got {self.discount}")
-        if min(self.horizon, self.beam_width, self.n_expand, self.max_context_transitions) < 1:
+        if min(self.horizon, self.beam_width, self.expansion, self.max_context_transitions) < 1:
             raise ValueError(
-                "horizon, beam_width, n_expand and max_context_transitions must be positive, got "
-                f"{self.horizon}, {self.beam_width}, {self.n_expand}, {self.max_context_transitions}"
+                "horizon, beam_width, expansion and max_context_transitions must be positive, got "
+                f"{self.horizon}, {self.beam_width}, {self.expansion}, {self.max_context_transitions}"
             )
         if self.max_context_transitions * transition_dim - 1 > block_size:
             raise ValueError(
@@ -250,7 +251,7 @@ def beam_plan(
     if prefix.shape[1] % transition_dim != obs_dim:
         raise ValueError(f"prefix must end with the {obs_dim} observation tokens of a transition, got {prefix.shape[1]}")
     n, prefix_length = prefix.shape
-    beams, expand, horizon = config.beam_width, config.n_expand, config.horizon
+    beams, expand, horizon = config.beam_width, config.expansion, config.horizon
     device = prefix.device
     decoder = TokenDecoder(model, config.max_context_transitions, config.use_cache)
     # The prefix is common to all beams of a row: one forward per row, then the state is repeated.

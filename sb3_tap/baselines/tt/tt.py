@@ -8,7 +8,8 @@ observation; the first action of the best plan is executed.
 Defaults follow TT's locomotion configuration: width 128 (4 heads of 32), 4 layers, dropout 0.1, 100 quantile bins per
 dimension, training windows of 10 transitions, action weight 5, learning rate 6e-4, batch 256, AdamW (betas 0.9/0.95,
 weight decay 0.1), gradient clip 1, termination penalty -100 (pass None for datasets without failure terminations);
-planning horizon 15, beam width 128, expansion 2, context of 5 transitions, greedy observations and rewards/values,
+planning horizon 15, beam width 128, expansion 2 (TT's ``n_expand``), context of 5 transitions, greedy observations and
+rewards/values,
 action cdf filter 0.6, discount 0.99. (The TAP paper's latency comparison uses beam width 64 and expansion 4.)
 
 Limitation: TT conditions its plans on up to 4 past transitions with their real rewards (``prefix_context``). SB3's
@@ -18,7 +19,8 @@ Limitation: TT conditions its plans on up to 4 past transitions with their real 
 
 from __future__ import annotations
 
-from dataclasses import asdict, fields
+import warnings
+from dataclasses import asdict
 from typing import Any, ClassVar
 
 import numpy as np
@@ -29,17 +31,13 @@ from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from sb3_tap.baselines.tt.model import DISCRETIZERS, Discretizer, TrajectoryGPT
 from sb3_tap.baselines.tt.planning import BeamPlan, BeamSearchConfig, beam_plan
 from sb3_tap.common.offline_algorithm import DatasetLike, OfflineAlgorithm
-from sb3_tap.common.policies import OfflinePolicy
+from sb3_tap.common.policies import OfflinePolicy, PlanningPolicy, discount_fixed_after_training
 from sb3_tap.common.sampling import ArraySampler
-from sb3_tap.common.settings import check_seed, replace_settings
 from sb3_tap.common.transformer import configure_adamw
 from sb3_tap.data import EpisodeData, TokenLayout, TrajectoryWindows
 
-# Planning settings a trained model may not change: TT's value tokens were discretised returns under this discount.
-_FIXED_AFTER_TRAINING = {"discount": "TT's value tokens were computed with it; set it when training"}
 
-
-class TTPolicy(OfflinePolicy):
+class TTPolicy(PlanningPolicy):
     """The trajectory GPT, its discretiser (in buffers: a saved model needs no dataset) and the beam-search planner.
 
     Constructible from the spaces alone (random weights, uniform bins on [-1, 1]) for latency measurements.
@@ -58,7 +56,7 @@ class TTPolicy(OfflinePolicy):
     :param max_context_transitions: transitions the model sees while planning (``<= sequence_length``)
     :param horizon: planning horizon H in steps
     :param beam_width: beam width B
-    :param n_expand: expansion factor E
+    :param expansion: expansion factor E
     :param discount: discount of the values and of the planning score
     :param temperature: sampling temperature
     :param k_obs: top-k of observation tokens (1: greedy)
@@ -71,8 +69,13 @@ class TTPolicy(OfflinePolicy):
     :param planning_seed: seed of the planner's draws under ``deterministic=True``
     :param weight_decay: AdamW weight decay on linear weights
     :param betas: AdamW betas
+    :param n_expand: deprecated name of ``expansion`` (TT's own name; model files saved before the rename)
     """
 
+    planning_config_class: ClassVar[type] = BeamSearchConfig
+    # TT's value tokens were discretised returns under this discount
+    fixed_after_training = discount_fixed_after_training("TT's value tokens")
+    planning: BeamSearchConfig
     discretizer: Discretizer
 
     def __init__(
@@ -90,7 +93,7 @@ class TTPolicy(OfflinePolicy):
         max_context_transitions: int = 5,
         horizon: int = 15,
         beam_width: int = 128,
-        n_expand: int = 2,
+        expansion: int = 2,
         discount: float = 0.99,
         temperature: float = 1.0,
         k_obs: int | None = 1,
@@ -103,27 +106,21 @@ class TTPolicy(OfflinePolicy):
         planning_seed: int = 0,
         weight_decay: float = 0.1,
         betas: tuple[float, float] = (0.9, 0.95),
+        n_expand: int | None = None,
     ) -> None:
-        super().__init__(observation_space, action_space, squash_output=False)
+        if n_expand is not None:
+            warnings.warn("TTPolicy setting n_expand is deprecated, use expansion", DeprecationWarning, stacklevel=2)
+            expansion = n_expand
         if discretizer not in DISCRETIZERS:
             raise ValueError(f"discretizer must be one of {DISCRETIZERS}, got {discretizer!r}")
         if not 1 <= max_context_transitions <= sequence_length:
             raise ValueError(
                 f"max_context_transitions must be in [1, sequence_length={sequence_length}], got {max_context_transitions}"
             )
-        self.architecture = dict(
-            n_embd=n_embd,
-            n_layer=n_layer,
-            n_head=n_head,
-            dropout=dropout,
-            n_bins=n_bins,
-            discretizer=discretizer,
-            sequence_length=sequence_length,
-        )
-        self.planner = BeamSearchConfig(
+        planning = BeamSearchConfig(
             horizon=horizon,
             beam_width=beam_width,
-            n_expand=n_expand,
+            expansion=expansion,
             discount=discount,
             max_context_transitions=max_context_transitions,
             temperature=temperature,
@@ -135,10 +132,19 @@ class TTPolicy(OfflinePolicy):
             cdf_reward=cdf_reward,
             use_cache=use_cache,
         )
+        super().__init__(observation_space, action_space, planning, planning_seed=planning_seed)
+        self.architecture = dict(
+            n_embd=n_embd,
+            n_layer=n_layer,
+            n_head=n_head,
+            dropout=dropout,
+            n_bins=n_bins,
+            discretizer=discretizer,
+            sequence_length=sequence_length,
+        )
         self.discretizer_method = discretizer
         self.sequence_length = sequence_length
         self.discount = discount
-        self.planning_seed = planning_seed
         self.weight_decay, self.betas = weight_decay, tuple(betas)
         transition_dim = TokenLayout(self.obs_dim, self.action_dim, has_flag=False).token_dim
         self.model = TrajectoryGPT(
@@ -151,7 +157,7 @@ class TTPolicy(OfflinePolicy):
             n_embd=n_embd,
             dropout=dropout,
         )
-        self.planner.validate(transition_dim, self.model.block_size)
+        self.planning.validate(transition_dim, self.model.block_size)
         self.discretizer = Discretizer(transition_dim, n_bins)
         self.optimizer = configure_adamw(self.model, lr_schedule(1), weight_decay, self.betas)
 
@@ -165,12 +171,25 @@ class TTPolicy(OfflinePolicy):
         # The planner settings are named like the constructor arguments.
         data.update(
             **self.architecture,
-            **asdict(self.planner),
+            **asdict(self.planning),
             planning_seed=self.planning_seed,
             weight_decay=self.weight_decay,
             betas=self.betas,
         )
         return data
+
+    @property
+    def planner(self) -> BeamSearchConfig:
+        """Deprecated name of :attr:`planning`."""
+        warnings.warn("TTPolicy.planner is deprecated, use planning", DeprecationWarning, stacklevel=2)
+        return self.planning
+
+    def check_planning(self, config: Any, extras: dict[str, Any]) -> None:
+        """The settings' own checks, with the model's transition size and block."""
+        if not isinstance(config, BeamSearchConfig):
+            raise ValueError(f"expected BeamSearchConfig planning settings, got {type(config).__name__}")
+        config.validate(self.transition_dim, self.model.block_size)
+        super().check_planning(config, extras)
 
     def fit_discretizer(self, transitions: np.ndarray) -> None:
         """Fit the bins on raw ``(n, D)`` rows ``[s, a, r, V]``."""
@@ -213,7 +232,7 @@ class TTPolicy(OfflinePolicy):
                 prefix = self.encode_observation(observation)
                 if context is not None:
                     prefix = torch.cat([context.to(prefix), prefix], dim=1)
-                result = beam_plan(self.model, self.discretizer, prefix, self.planner, generator)
+                result = beam_plan(self.model, self.discretizer, prefix, self.planning, generator)
                 actions = self.decode_action(result.tokens[:, : self.action_dim])
         finally:
             self.set_training_mode(was_training)
@@ -228,7 +247,8 @@ class TT(OfflineAlgorithm):
     """Trajectory Transformer on a Minari dataset (see :class:`~sb3_tap.common.offline_algorithm.OfflineAlgorithm`).
 
     Model and planner sizes go in ``policy_kwargs`` (see :class:`TTPolicy`: ``n_embd``, ``n_layer``, ``n_head``,
-    ``n_bins``, ``sequence_length``, ``max_context_transitions``, ``horizon``, ``beam_width``, ``n_expand``, ...).
+    ``n_bins``, ``sequence_length``, ``max_context_transitions``, ``horizon``, ``beam_width``, ``expansion``, ...).
+    After training, :meth:`set_planning` changes the planning settings (``TT.load(path, beam_width=32)`` too).
 
     :param policy: ``"MlpPolicy"`` or a :class:`TTPolicy` subclass
     :param dataset: Minari id, list of ids (concatenated) or ``MinariDataset``
@@ -244,10 +264,7 @@ class TT(OfflineAlgorithm):
     """
 
     policy_aliases: ClassVar[dict[str, type[OfflinePolicy]]] = {"MlpPolicy": TTPolicy}
-    planning_settings: ClassVar[tuple[str, ...]] = (
-        *(field.name for field in fields(BeamSearchConfig) if field.name not in _FIXED_AFTER_TRAINING),
-        "planning_seed",
-    )
+    planning_settings: ClassVar[tuple[str, ...]] = TTPolicy.planning_setting_names()
     policy: TTPolicy
 
     def __init__(
@@ -310,23 +327,3 @@ class TT(OfflineAlgorithm):
         grad_norm = torch.nn.utils.clip_grad_norm_(self.policy.model.parameters(), self.max_grad_norm)
         optimizer.step()
         return {"train/loss": loss.detach(), "train/grad_norm": grad_norm.detach()}
-
-    def set_planning(self, **changes: Any) -> None:
-        """Change how the trained model plans, without retraining; ``save()`` keeps the new settings.
-
-        Any :class:`~sb3_tap.baselines.tt.planning.BeamSearchConfig` field but ``discount`` (TT's value tokens were
-        trained with it), and ``planning_seed``; the same names can be given to ``TT.load``. The settings are checked
-        together before any is applied.
-
-        :param changes: setting name -> new value, e.g. ``beam_width=32, n_expand=4``
-        :raises ValueError: for an unknown name or a value the model cannot plan with (nothing is changed then)
-        """
-        policy = self.policy
-        config = replace_settings(policy.planner, changes, "planning", ("planning_seed",), _FIXED_AFTER_TRAINING)
-        config.validate(policy.transition_dim, policy.model.block_size)
-        if "planning_seed" in changes:
-            check_seed("planning_seed", changes["planning_seed"])
-        policy.planner = config
-        policy.planning_seed = int(changes.get("planning_seed", policy.planning_seed))
-        # TT.load rebuilds the policy from policy_kwargs: keep them in step so that a saved model plans the same way
-        self.policy_kwargs = {**self.policy_kwargs, **changes}
