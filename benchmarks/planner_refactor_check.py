@@ -59,12 +59,13 @@ def run_case(episodes: np.ndarray, precision: str, replan_every: int) -> dict[st
     if replan_every != 1:
         model.set_planning(replan_every=replan_every)
     n_envs = len(episodes)
-    actions, codes = [], []
+    actions, codes, state = [], [], None
     for step in range(STEPS):
         obs = episodes[:, step]
         start = np.full(n_envs, step == 0)
         before = model.policy.last_plan
-        action, _ = model.predict(obs if n_envs > 1 else obs[0], episode_start=start, deterministic=True)
+        # the state goes back in as evaluate_policy passes it (code that keeps the plans in the algorithm ignores it)
+        action, state = model.predict(obs if n_envs > 1 else obs[0], state, episode_start=start, deterministic=True)
         actions.append(np.asarray(action).reshape(n_envs, -1))
         plan = model.policy.last_plan
         planned = plan is not None and plan is not before

@@ -50,7 +50,7 @@ def snapshot(model: OfflineAlgorithm) -> dict[str, Any]:
     state: dict[str, Any] = {"config": asdict(config_of(model)), "policy_seed": model.policy.planning_seed}
     if isinstance(model, TAP):
         assert model.policy.planning is model.planning
-        state.update(replan_every=model.replan_every, seed=model.planning_seed, plans=model._plan_actions is None)
+        state.update(replan_every=model.replan_every, seed=model.planning_seed)
     else:
         state.update(policy_kwargs=copy.deepcopy(model.policy_kwargs))
     return state

@@ -205,7 +205,10 @@ def test_replan_every_executes_the_plan(tiny_dataset_id: str) -> None:
     model = tiny_tap(tiny_dataset_id, replan_every=3)
     model.learn(20, log_interval=0)
     obs = np.zeros(model.policy.obs_dim, np.float32)
-    actions = [model.predict(obs, deterministic=True)[0] for _ in range(3)]
+    actions, state = [], None
+    for _ in range(3):  # the plan being executed travels in the state, as evaluate_policy passes it back
+        action, state = model.predict(obs, state, deterministic=True)
+        actions.append(action)
     plan_actions = model.policy.last_plan.trajectory[0, :3, model.policy.obs_dim : model.policy.obs_dim + 1].numpy()
     np.testing.assert_allclose(np.stack(actions), np.clip(plan_actions, -3, 3), atol=1e-6)
     with pytest.raises(ValueError, match="replan_every"):
@@ -216,10 +219,10 @@ def test_replan_every_replans_only_the_envs_that_restart(tiny_dataset_id: str) -
     model = tiny_tap(tiny_dataset_id, replan_every=3)
     model.learn(20, log_interval=0)
     observations = np.random.default_rng(1).normal(size=(2, model.policy.obs_dim)).astype(np.float32)
-    first, _ = model.predict(observations, episode_start=np.array([True, True]), deterministic=True)
-    plans = model._plan_actions.copy()
+    first, state = model.predict(observations, episode_start=np.array([True, True]), deterministic=True)
+    plans = state[0].copy()  # the plans' actions (n_envs, H, A)
     # env 1's episode restarts: only env 1 plans again, env 0 goes on with the second action of its plan
-    second, _ = model.predict(observations[::-1].copy(), episode_start=np.array([False, True]), deterministic=True)
+    second, _ = model.predict(observations[::-1].copy(), state, episode_start=np.array([False, True]), deterministic=True)
     assert model.policy.last_plan.codes.shape[0] == 1
     np.testing.assert_allclose(first, np.clip(plans[:, 0], -3, 3), atol=1e-6)
     np.testing.assert_allclose(second[0], np.clip(plans[0, 1], -3, 3), atol=1e-6)

@@ -27,6 +27,11 @@ def decision_seed(planning_seed: int, env: int, decision: int) -> int:
     return int(np.random.SeedSequence(entropy).generate_state(1, np.uint64)[0])
 
 
+#: SB3's ``state`` of a TAP policy with ``replan_every > 1``: the actions of every env's plan (n_envs, H, A), how many
+#: of them each env has executed (n_envs,), and the version of the planning settings they were planned under (1,).
+PlanState = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
 def check_replan_every(replan_every: Any, horizon: int) -> None:
     """Raise a ValueError naming expected and given unless ``replan_every`` is an integer in [1, horizon]."""
     if not is_integer(replan_every) or not 1 <= replan_every <= horizon:
@@ -141,6 +146,7 @@ class TAPPolicy(PlanningPolicy):
         self._random_generators: torch.Generator | None = None
         self._decisions = np.zeros(0, dtype=np.int64)  # decisions made so far in each env's episode (stream_per_decision)
         self._bf16_modules: tuple[TrajectoryVQVAE, LatentPrior] | None = None
+        self._planning_version = 0  # counts set_planning calls: a state planned under older settings is not continued
         self.last_plan: Plan | None = None
         self.last_planning_time = 0.0
 
@@ -170,6 +176,9 @@ class TAPPolicy(PlanningPolicy):
     def planner_config(self, config: PlannerConfig) -> None:
         warnings.warn("TAPPolicy.planner_config is deprecated, use planning", DeprecationWarning, stacklevel=2)
         self.planning = config
+
+    def planning_changed(self) -> None:
+        self._planning_version += 1
 
     def check_planning(self, config: Any, extras: dict[str, Any]) -> None:
         """The settings' own checks, with the model's latent step, codebook and window; ``replan_every`` within H."""
@@ -290,9 +299,74 @@ class TAPPolicy(PlanningPolicy):
         episode_start: np.ndarray | None = None,
         deterministic: bool = False,
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """Plan for one observation or a batch (one per env) and return the action(s) to execute and the next state.
+
+        How ``state`` flows (as in sb3-contrib's recurrent policies): with ``replan_every = k > 1`` the returned state
+        (:data:`PlanState`) holds every env's plan being executed. Pass it back with the next observations, as SB3's
+        ``evaluate_policy`` and ``EvalCallback`` do, and each env executes k actions of its plan before it plans again;
+        an env whose episode starts (``episode_start``) plans at once, the others go on with their plans, so a VecEnv's
+        envs act as each would alone. ``state=None`` (a first call, or a caller that does not pass the state back)
+        plans for every env; so does a state made for another number of envs or under other planning settings (after
+        ``set_planning``). With ``replan_every = 1`` every call plans and ``state`` comes back as given. The policy
+        keeps no per-env plans itself: ``model.predict`` and ``model.policy.predict`` act alike.
+
+        :param observation: one observation (S,) or a batch (n_envs, S)
+        :param state: the state the previous call returned (or None)
+        :param episode_start: one flag per observation: the env's episode starts (its plan and random stream restart)
+        :param deterministic: plan with the deterministic stream (``planning_seed``)
+        :return: the action(s) and the state to pass to the next call
+        """
+        if self.replan_every == 1:
+            if episode_start is not None:
+                self.start_episodes(np.flatnonzero(np.asarray(episode_start, dtype=bool).reshape(-1)))
+            return super().predict(observation, state, episode_start, deterministic)
+        return self._predict_from_plans(observation, state, episode_start, deterministic)
+
+    def _predict_from_plans(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None,
+        episode_start: np.ndarray | None,
+        deterministic: bool,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """``predict`` with ``replan_every > 1``: the next action of every env's plan, planning for the envs that are due."""
+        obs = self.check_observation(observation)
+        if obs.ndim == 2 and len(obs) == 0:  # an empty batch: no actions, and the plans of the envs are kept
+            return np.zeros((0, self.action_dim), dtype=self.action_space.dtype), state
+        batch = obs[None] if obs.ndim == 1 else obs
+        actions, executed = self._continued_plans(state, len(batch))
+        due = executed >= self.replan_every
         if episode_start is not None:
-            self.start_episodes(np.flatnonzero(np.asarray(episode_start, dtype=bool).reshape(-1)))
-        return super().predict(observation, state, episode_start, deterministic)
+            starts = np.asarray(episode_start, dtype=bool).reshape(-1)
+            if len(starts) != len(batch):
+                raise ValueError(f"expected one episode_start flag per observation ({len(batch)}), got {len(starts)}")
+            due |= starts
+            self.start_episodes(np.flatnonzero(starts))
+        rows = np.flatnonzero(due)
+        if len(rows):
+            actions[rows] = self._planned_actions(batch, rows, deterministic)
+            executed[rows] = 0
+        action = np.clip(actions[np.arange(len(batch)), executed], self.action_space.low, self.action_space.high)
+        next_state = (actions, executed + 1, np.array([self._planning_version]))
+        return (action[0] if obs.ndim == 1 else action), next_state
+
+    def _continued_plans(self, state: tuple[np.ndarray, ...] | None, n_envs: int) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of the plans of ``state`` and their executed counts; every env due to plan when ``state`` is None, is
+        for another number of envs, or was planned under other settings."""
+        horizon = self.planning.horizon
+        if state is not None and len(state) == 3:
+            actions, executed, version = (np.asarray(part) for part in state)
+            if actions.shape == (n_envs, horizon, self.action_dim) and version.tolist() == [self._planning_version]:
+                return actions.astype(np.float32, copy=True), executed.astype(np.int64, copy=True).reshape(n_envs)
+        return np.zeros((n_envs, horizon, self.action_dim), dtype=np.float32), np.full(n_envs, self.replan_every)
+
+    def _planned_actions(self, batch: np.ndarray, rows: np.ndarray, deterministic: bool) -> np.ndarray:
+        """The actions (len(rows), H, A) of new plans for the observations ``batch[rows]`` (envs ``rows``)."""
+        plan = self.plan(torch.as_tensor(batch[rows], device=self.device), deterministic, envs=rows)
+        planned = plan.trajectory[:, :, self.layout.action].float().cpu().numpy()
+        # checked before the caller keeps anything: the envs of a refused plan plan again at their next decision
+        self.check_actions(planned[:, : self.replan_every], batch[rows])
+        return planned
 
     def _predict(self, observation: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
         plan = self.plan(observation, deterministic)

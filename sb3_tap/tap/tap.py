@@ -214,8 +214,6 @@ class TAP(OfflineAlgorithm):
         #: ``prior_start_update``); the VQ-VAE stage ends at ``prior_start_update``.
         self.schedule_end_update: int | None = None
         self._code_sampler: ArraySampler | None = None
-        self._plan_actions: np.ndarray | None = None  # (n_envs, horizon, action_dim) of the plans being executed
-        self._plan_steps: np.ndarray | None = None  # (n_envs,) actions of its plan each env has executed
         super().__init__(policy, dataset, env, learning_rate=learning_rate, batch_size=batch_size, **kwargs)
 
     # -- model and data -----------------------------------------------------------------------------------------------
@@ -300,7 +298,7 @@ class TAP(OfflineAlgorithm):
         self._code_sampler = None  # the prior's codes were those of the old dataset's windows
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_code_sampler", "_plan_actions", "_plan_steps"]
+        return [*super()._excluded_save_params(), "_code_sampler"]
 
     # -- training -----------------------------------------------------------------------------------------------------
 
@@ -441,63 +439,16 @@ class TAP(OfflineAlgorithm):
         episode_start: np.ndarray | None = None,
         deterministic: bool = False,
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
-        """Plan for one observation or a batch (one per env) and return the action(s) to execute.
+        """Plan for one observation or a batch (one per env) and return the action(s) to execute and the next state.
 
-        With ``replan_every = k > 1`` each env executes k actions of its plan before it plans again; an env whose episode
-        starts (``episode_start``) plans at once, the others go on with their plans (so a VecEnv's envs act as each
-        would alone). A change in the number of envs starts every env afresh.
+        The policy's :meth:`TAPPolicy.predict` (how ``state`` and ``episode_start`` carry the plans of
+        ``replan_every > 1`` between calls is described there), with the planning latency and predicted return logged.
         """
-        if self.replan_every == 1:
-            actions, state = self.policy.predict(observation, state, episode_start, deterministic)
+        before = self.policy.last_plan
+        actions, state = self.policy.predict(observation, state, episode_start, deterministic)
+        if self.policy.last_plan is not before:
             self._record_planning()
-            return actions, state
-        obs = self.policy.check_observation(observation)
-        if obs.ndim == 2 and len(obs) == 0:  # an empty batch: no actions, and the plans of the envs are kept
-            return np.zeros((0, self.policy.action_dim), dtype=self.action_space.dtype), state
-        single = obs.ndim == 1
-        batch = obs[None] if single else obs
-        n_envs = len(batch)
-        if self._plan_actions is None or self._plan_steps is None or len(self._plan_actions) != n_envs:
-            action_dim = self.policy.action_dim
-            self._plan_actions = np.zeros((n_envs, self.policy.planning.horizon, action_dim), dtype=np.float32)
-            self._plan_steps = np.full(n_envs, self.replan_every)
-        due = self._plan_steps >= self.replan_every
-        if episode_start is not None:
-            starts = np.asarray(episode_start, dtype=bool).reshape(-1)
-            if len(starts) != n_envs:
-                raise ValueError(f"expected one episode_start flag per observation ({n_envs}), got {len(starts)}")
-            due |= starts
-            self.policy.start_episodes(np.flatnonzero(starts))
-        rows = np.flatnonzero(due)
-        if len(rows):
-            plan = self.policy.plan(torch.as_tensor(batch[rows], device=self.device), deterministic, envs=rows)
-            planned = plan.trajectory[:, :, self.policy.layout.action]
-            planned_actions = planned.float().cpu().numpy()
-            # checked before anything is kept: the envs of a refused plan plan again at their next decision
-            self.policy.check_actions(planned_actions[:, : self.replan_every], batch[rows])
-            self._plan_actions[rows] = planned_actions
-            self._plan_steps[rows] = 0
-            self._record_planning()
-        action = self._plan_actions[np.arange(n_envs), self._plan_steps]
-        action = np.clip(action, self.action_space.low, self.action_space.high)
-        self._plan_steps += 1
-        return (action[0] if single else action), state
-
-    def set_planning(self, **changes: Any) -> None:
-        """Change how the trained model plans, without retraining; ``save()`` keeps the new settings.
-
-        For the paper's planning ablations and for trading decision time against search: any
-        :class:`~sb3_tap.tap.planning.PlannerConfig` field but ``discount`` (``horizon``, ``beam_width``, ``expansion``,
-        ``ood_weight``, ``prob_threshold``, ``planner``, ``n_samples``, ``without_replacement``, ``use_cache``, ...: the
-        discount is the one TAP's value targets were computed with) and ``replan_every``, ``planning_seed``; the same
-        names can be given to ``TAP.load``. The settings are checked together before any is applied. Plans being
-        executed (``replan_every > 1``) are dropped: every env plans again at its next decision.
-
-        :param changes: setting name -> new value, e.g. ``beam_width=128, ood_weight=100.0``
-        :raises ValueError: for an unknown name or a value the model cannot plan with (nothing is changed then)
-        """
-        super().set_planning(**changes)
-        self._plan_actions = self._plan_steps = None  # plans made under the old settings are not continued
+        return actions, state
 
     def _record_planning(self) -> None:
         """Planning latency and predicted return, averaged into the next logger dump (e.g. EvalCallback's)."""
