@@ -104,19 +104,26 @@ def compare(old: Path, new: Path, atol: float) -> bool:
     return same
 
 
-def time_decisions(precision: str, n_decisions: int, warmup: int) -> float:
-    """Median ms per decision of one env (``policy.predict`` on dataset observations)."""
+def time_decisions(precision: str, n_decisions: int, warmup: int, planning: dict[str, int]) -> dict[str, float]:
+    """Median wall-clock and CPU ms per decision of one env (``policy.predict`` on dataset observations).
+
+    The CPU time (``time.process_time``) counts only this process's work, so it is less sensitive than the wall clock
+    to the other jobs of a shared machine.
+    """
     model = load_model(precision)
+    if planning:  # e.g. a small search, where the planner's own Python work is a larger share of a decision
+        model.set_planning(**planning)
     policy = model.policy
     observations = dataset_episodes(4).reshape(-1, 11)
-    times = []
+    wall, cpu = [], []
     for i in range(warmup + n_decisions):
         obs = observations[i % len(observations)]
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         policy.predict(obs, deterministic=True)
         if i >= warmup:
-            times.append(time.perf_counter() - start)
-    return 1000.0 * float(np.median(times))
+            wall.append(time.perf_counter() - start)
+            cpu.append(time.process_time() - start_cpu)
+    return {"median_ms": 1000.0 * float(np.median(wall)), "median_cpu_ms": 1000.0 * float(np.median(cpu))}
 
 
 def main() -> None:
@@ -126,12 +133,14 @@ def main() -> None:
     parser.add_argument("--atol", type=float, default=1e-6, help="tolerance on actions")
     parser.add_argument("--time", choices=("fp32", "bf16"), help="print the median ms per decision (JSON)")
     parser.add_argument("--decisions", type=int, default=60)
+    parser.add_argument("--planning", nargs="*", default=[], metavar="KEY:VALUE", help="integer planning settings to time")
     args = parser.parse_args()
     torch.set_num_threads(1)
     if args.compare:
         raise SystemExit(0 if compare(*args.compare, args.atol) else 1)
     if args.time:
-        print(json.dumps({"precision": args.time, "median_ms": time_decisions(args.time, args.decisions, 5)}))
+        planning = {key: int(value) for key, value in (item.split(":") for item in args.planning)}
+        print(json.dumps({"precision": args.time, **time_decisions(args.time, args.decisions, 5, planning)}))
         return
     write(args.out)
 

@@ -3,13 +3,17 @@ policies: the policy keeps no per-env plans, so ``model.predict`` and ``model.po
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from sb3_tap.tap import TAP
+from sb3_tap.tap import TAP, Plan
 from tests.tiny_models import tiny_settings
 
 
@@ -20,7 +24,9 @@ def replanning_model(tiny_dataset_id: str) -> TAP:
     return model
 
 
-def run_episode_starts(predict, observations: np.ndarray, starts: np.ndarray) -> tuple[list, list]:
+def run_episode_starts(
+    predict: Callable[..., tuple[np.ndarray, Any]], observations: np.ndarray, starts: np.ndarray
+) -> tuple[list, list]:
     """Actions and states of successive predict calls, each call's state passed to the next."""
     actions, states, state = [], [], None
     for obs, start in zip(observations, starts, strict=True):
@@ -72,7 +78,7 @@ def test_evaluate_policy_executes_replan_every_actions_per_plan(replanning_model
     model = replanning_model
     planned_rows, plan = [], model.policy.plan
 
-    def counting_plan(observation, *args, **kwargs):
+    def counting_plan(observation: torch.Tensor, *args: Any, **kwargs: Any) -> Plan:
         planned_rows.append(len(observation))
         return plan(observation, *args, **kwargs)
 

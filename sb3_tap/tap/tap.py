@@ -6,7 +6,8 @@ Training has the paper's two stages, counted in gradient updates by ``learn``:
 2. the prior on the codes the frozen encoder gives every window (cross-entropy over K).
 
 ``predict`` plans in the latent space (beam search by default) and executes the first action of the best plan
-(or the next ``replan_every`` actions of it).
+(or the next ``replan_every`` actions of it, carried between calls in SB3's ``state``: see :meth:`TAPPolicy.predict`).
+The planning settings are one object, the policy's (``model.planning``, changed by ``set_planning``).
 """
 
 from __future__ import annotations
@@ -130,7 +131,8 @@ class TAP(OfflineAlgorithm):
         float32
     :param stream_per_decision: deterministic planning derives its random stream from (``planning_seed``, env, decision)
         instead of reusing ``planning_seed`` at every decision
-    :param replan_every: execute this many actions of a plan before planning again (1: replan every step)
+    :param replan_every: execute this many actions of a plan before planning again (1: replan every step); the plans
+        being executed travel in the ``state`` that ``predict`` returns (pass it back, as ``evaluate_policy`` does)
     :param planning_seed: seed of the planner under ``deterministic=True``
     :param kwargs: the remaining :class:`~sb3_tap.common.offline_algorithm.OfflineAlgorithm` arguments
         (``mixed_precision``, ``tensorboard_log``, ``verbose``, ``device``, ``seed``, ...)
