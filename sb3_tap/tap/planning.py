@@ -351,8 +351,8 @@ class LatentPlanner:
             first, beam, expansion = config.n_samples, config.n_samples, 1
         device = observation.device
         autocast = torch.is_autocast_enabled(device.type)
-        decoder_dtype = self.vqvae.decoder_pos.dtype if not autocast else torch.bfloat16
-        prior_dtype = self.prior.head.weight.dtype if not autocast else torch.bfloat16
+        decoder_dtype = self.vqvae.decoder_dtype if not autocast else torch.bfloat16
+        prior_dtype = self.prior.dtype if not autocast else torch.bfloat16
         return _Search(
             n_envs=n_envs,
             n_codes=config.horizon // self.vqvae.latent_step,

@@ -56,6 +56,11 @@ class LatentPrior(nn.Module):
         x = x + self.state_embedding(observation)[:, None, :] + self.pos[:, start : start + x.shape[1]]
         return self.head(self.transformer(x, cache))
 
+    @property
+    def dtype(self) -> torch.dtype:
+        """The dtype the prior computes in (its weights'; bfloat16 for the planner's bfloat16 copy)."""
+        return self.head.weight.dtype
+
     def new_cache(self) -> KVCache:
         return self.transformer.new_cache(self.max_codes)
 

@@ -261,11 +261,16 @@ class TrajectoryVQVAE(nn.Module):
         :param cache: the decoder's key/value cache (:meth:`new_decoder_cache`), extended in place
         """
         mixed = context.code_terms[codes] + context.observation_terms[observation_index, None, :]
-        return self._decode_mixed(mixed.to(self.decoder_pos.dtype), cache)
+        return self._decode_mixed(mixed.to(self.decoder_dtype), cache)
 
     def objective_head(self, token_mean: torch.Tensor, token_std: torch.Tensor, float32: bool = False) -> ObjectiveHead:
         """The head's reward / value / flag rows, de-normalised with the token statistics (see :class:`ObjectiveHead`)."""
         return ObjectiveHead(self.head, self.layout, token_mean, token_std, float32)
+
+    @property
+    def decoder_dtype(self) -> torch.dtype:
+        """The dtype the decoder computes in (its weights'; bfloat16 for the planner's bfloat16 copy)."""
+        return self.decoder_pos.dtype
 
     def new_decoder_cache(self) -> KVCache:
         return self.decoder.new_cache(self.sequence_length)
