@@ -287,3 +287,17 @@ def test_resources_sections(tmp_path: Path) -> None:
         write_conf(tmp_path, {**content, "resources": bad})
         with pytest.raises(ZooError, match=re.escape(message)):
             run_resources("bc", None, "cpu", tmp_path)
+
+
+@pytest.mark.parametrize("algo", ["bc", "td3bc", "iql", "cql", "tap", "tt"])
+def test_shipped_search_spaces_load_and_contain_the_cpu_profile(algo: str) -> None:
+    """Every algorithm ships a search space that passes the checks, and the cpu profile's own values lie inside it,
+    so a new study's trial 0 is the hand-set configuration it is measured against."""
+    from sb3_tap.zoo.config import resolve_hyperparams
+    from sb3_tap.zoo.search_space import load_search_space, value_at
+
+    base, _ = resolve_hyperparams(algo, ["sb3tap/hopper/medium-replay-v0"], "cpu")
+    dimensions = load_search_space(algo, base)
+    assert dimensions
+    outside = {d.name: value_at(base, d.name) for d in dimensions if not d.contains(value_at(base, d.name))}
+    assert not outside, f"cpu profile values outside {algo}'s search space: {outside}"

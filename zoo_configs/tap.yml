@@ -26,12 +26,12 @@ default: &locomotion
   ood_weight: 500.0           # alpha of the OOD penalty
   prob_threshold: 0.05        # beta
   planner: beam
+  learning_rate_schedule: constant  # constant | cosine (per stage: warm-up, cosine decay to 0.1 learning_rate)
   # Training options of the A/B study against the reference implementation (latentplan); the defaults, listed here,
   # keep this package's behaviour (see TAP's docstring for the reference's values):
   #   terminal_reward: add                 # add | set (reference: the terminal reward := termination_penalty)
   #   reward_stats: with_penalty           # with_penalty | without_penalty (reference: reward stats before the penalty)
   #   loss_weighting: group                # group | column (reference: one weighted mean over all s, a, r, V columns)
-  #   learning_rate_schedule: constant     # constant | cosine (per stage: warm-up, cosine decay to 0.1 learning_rate)
   #   warmup: 0.0                          # cosine only: warm-up updates (int) or fraction of each stage (float)
   #   termination_oversampling: 1.0        # >= 1: weight of windows that reach a true termination
   #   flag_truncations: true               # false: no past-end flag (and no flag loss) after time-limit truncations
@@ -135,3 +135,17 @@ profiles:
       eval_episodes: 10
       n_envs: 10
       checkpoint_freq: 500
+
+# sb3-tap optimize --algo tap: the distributions of the searched hyper-parameters (zoo_configs/README.md). The base values
+# (and so the cpu profile's) lie inside, so a new study's trial 0 is the hand-set configuration. The training options
+# are those the score study (benchmarks/results/tap_ablations/README.md) found to matter at CPU budgets; the planning
+# strengths are searched around the paper's (alpha 500, beta 0.05). sequence_length is left out: it must cover the
+# horizon, which differs between domains (15 for locomotion, 24 for Adroit): set it with -params per dataset.
+search_space:
+  learning_rate: {log_uniform: [1.0e-4, 1.5e-3]}
+  learning_rate_schedule: {choice: [constant, cosine]}
+  batch_size: {choice: [64, 128, 256]}
+  prior_start: {uniform: [0.4, 0.8]}
+  policy_kwargs.dropout: {choice: [0.0, 0.1]}
+  ood_weight: {log_uniform: [100.0, 2000.0]}
+  prob_threshold: {log_uniform: [0.01, 0.2]}
