@@ -2,7 +2,7 @@
 
 - ``minari_root`` (session, autouse): ``MINARI_DATASETS_PATH`` points at a temporary folder for the whole session, so
   no test writes into a real datasets root; the previous value is restored afterwards.
-- ``make_episodes``: builds episode dicts (the format of ``sb3_tap.data.collect.write_dataset``) with a scripted policy.
+- ``make_episodes``: builds episode dicts (the format of ``sb3_tap.collect.write_dataset``) with a scripted policy.
 - ``make_dataset``: writes such episodes as a Minari dataset and returns its id (cached per set of arguments).
 - ``tiny_dataset_id``: 6 InvertedPendulum-v5 episodes of 30-60 steps, half ending in a termination, half truncated,
   with reference scores.
@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 import torch
 
-from sb3_tap.data.collect import env_dataset_name, env_spec_of, write_dataset
+from sb3_tap.collect import env_dataset_name, env_spec_of, write_dataset
 
 SHARED_DATASETS = Path(__file__).resolve().parents[2] / "shared" / "datasets"
 

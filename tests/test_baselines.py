@@ -20,10 +20,10 @@ from stable_baselines3.common.monitor import Monitor
 
 from sb3_tap.baselines import BC, CQL, IQL, TD3BC
 from sb3_tap.baselines.iql import expectile_loss
+from sb3_tap.collect import write_dataset
 from sb3_tap.common.mlp import GaussianActor, QNetworks
 from sb3_tap.common.offline_algorithm import OfflineAlgorithm
 from sb3_tap.data import load_episodes
-from sb3_tap.data.collect import write_dataset
 
 SMALL = {"policy_kwargs": {"net_arch": [32, 32]}, "batch_size": 64, "seed": 0}
 ALGORITHMS = [BC, IQL, CQL, TD3BC]

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 import torch
 
-from sb3_tap.data import collect, load_episodes, normalized_score, recover_eval_env
-from sb3_tap.data.collect import (
+from sb3_tap import collect
+from sb3_tap.collect import (
     Checkpoint,
     choose_checkpoints,
     collect_episodes,
@@ -21,6 +21,7 @@ from sb3_tap.data.collect import (
     replay_buffer_episodes,
     write_dataset,
 )
+from sb3_tap.data import load_episodes, normalized_score, recover_eval_env
 
 
 @pytest.fixture

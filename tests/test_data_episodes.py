@@ -9,6 +9,7 @@ import minari
 import numpy as np
 import pytest
 
+from sb3_tap.collect import write_dataset
 from sb3_tap.data import (
     EpisodeData,
     TrajectoryWindows,
@@ -18,7 +19,6 @@ from sb3_tap.data import (
     recover_eval_env,
     resolve_datasets,
 )
-from sb3_tap.data.collect import write_dataset
 from sb3_tap.wrappers import FlattenGoalObservation
 
 

@@ -302,17 +302,17 @@ def _run_plot(args: argparse.Namespace, argv: Sequence[str]) -> int:
 def _add_collect(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "collect",
-        help="generate D4RL-style datasets with SAC (sb3_tap.data.collect)",
+        help="generate D4RL-style datasets with SAC (sb3_tap.collect)",
         add_help=False,
-        description="Forwards its arguments to python -m sb3_tap.data.collect.",
+        description="Forwards its arguments to python -m sb3_tap.collect.",
     )
     parser.set_defaults(handler=_run_collect)
 
 
 def _run_collect(args: argparse.Namespace, argv: Sequence[str]) -> int:
-    from sb3_tap.data import collect
+    from sb3_tap.collect import main as collect_main
 
-    collect.main(args.rest)
+    collect_main(args.rest)
     return 0
 
 

@@ -1,7 +1,7 @@
 """``sb3-tap quickstart``: the whole pipeline in minutes on a CPU.
 
 1. collect D4RL-style InvertedPendulum-v5 datasets (``quickstart/invertedpendulum/{medium,expert,medium-replay}-v0``)
-   with a small, fast SAC (:func:`sb3_tap.data.collect.generate_datasets`; episodes capped at 200 steps);
+   with a small, fast SAC (:func:`sb3_tap.collect.generate_datasets`; episodes capped at 200 steps);
 2. train TAP on the medium dataset with the ``quickstart`` profile of ``zoo_configs/tap.yml`` (the ``cpu`` profile
    shrunk: see that file) through ``sb3-tap train``;
 3. evaluate it with ``sb3-tap evaluate`` and print the normalised score and where the tensorboard logs are.
@@ -54,7 +54,7 @@ def collect(seed: int = 0, work_dir: str | Path | None = None) -> None:
     import gymnasium as gym
     from minari.storage.datasets_root_dir import get_dataset_path
 
-    from sb3_tap.data.collect import DATASET_NAMES, generate_datasets
+    from sb3_tap.collect import DATASET_NAMES, generate_datasets
 
     if all((get_dataset_path(dataset_id(name)) / "data").is_dir() for name in DATASET_NAMES):
         print(f"[quickstart] datasets {', '.join(dataset_id(n) for n in DATASET_NAMES)} exist: reusing them")

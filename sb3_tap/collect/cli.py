@@ -1,0 +1,59 @@
+"""The command line of dataset generation: ``python -m sb3_tap.collect`` (= ``sb3-tap collect``)."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+
+from sb3_tap.collect.sac import DATASET_NAMES, MEDIUM_BASELINES, generate_datasets
+
+DESCRIPTION = "D4RL-style dataset generation with Stable-Baselines3 SAC, written as Minari datasets."
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``python -m sb3_tap.collect``."""
+    parser = argparse.ArgumentParser(description=DESCRIPTION, formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("--env", required=True, help="Gymnasium environment id, e.g. Hopper-v5")
+    parser.add_argument("--namespace", required=True, help="Minari namespace of the datasets")
+    parser.add_argument("--sac-steps", type=int, required=True, help="SAC training steps")
+    parser.add_argument("--checkpoint-freq", type=int, default=10_000)
+    parser.add_argument("--eval-episodes", type=int, default=5)
+    parser.add_argument("--dataset-steps", type=int, default=200_000)
+    parser.add_argument("--medium-fraction", type=float, default=0.4)
+    parser.add_argument("--medium-baseline", choices=MEDIUM_BASELINES, default="zero")
+    parser.add_argument("--learning-starts", type=int, default=100)
+    parser.add_argument("--random-episodes", type=int, default=100)
+    parser.add_argument("--work-dir", default=None, help="checkpoints and summary (default runs/collect/NAMESPACE/ENVNAME)")
+    parser.add_argument("--datasets", nargs="+", choices=DATASET_NAMES, default=list(DATASET_NAMES))
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--device", default="auto")
+    parser.add_argument("--overwrite", action="store_true")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """
+    Command line entry point.
+
+    :param argv: arguments (default: ``sys.argv[1:]``).
+    """
+    args = build_parser().parse_args(argv)
+    generate_datasets(
+        args.env,
+        args.namespace,
+        args.sac_steps,
+        checkpoint_freq=args.checkpoint_freq,
+        eval_episodes=args.eval_episodes,
+        dataset_steps=args.dataset_steps,
+        medium_fraction=args.medium_fraction,
+        medium_baseline=args.medium_baseline,
+        learning_starts=args.learning_starts,
+        random_episodes=args.random_episodes,
+        work_dir=args.work_dir,
+        datasets=args.datasets,
+        seed=args.seed,
+        overwrite=args.overwrite,
+        progress_bar=not args.no_progress,
+        device=args.device,
+    )

@@ -1,0 +1,364 @@
+"""D4RL-style datasets from an online SAC run (Fu et al. 2020, scaled down): :func:`generate_datasets`.
+
+1. Train SAC (stable-baselines3 defaults) online for ``sac_steps`` steps; every ``checkpoint_freq`` steps save a
+   checkpoint into the work dir and evaluate it (deterministic actions, ``eval_episodes`` episodes).
+2. ``NAMESPACE/ENVNAME/expert-v0``: ``dataset_steps`` steps of the best checkpoint, stochastic actions (the last
+   episode is completed, so slightly more steps).
+3. ``NAMESPACE/ENVNAME/medium-v0``: the same with the checkpoint whose evaluation return is closest to
+   ``medium_fraction`` x the expert's.
+4. ``NAMESPACE/ENVNAME/medium-replay-v0``: every transition of the SAC replay buffer up to the medium checkpoint
+   (random warm-up included); an episode cut by that point ends with a truncation.
+5. ``ref_min_score`` = mean return of a uniform random policy, ``ref_max_score`` = mean episode return of the expert
+   dataset, so that ``minari.get_normalized_score`` works.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.envs.registration import EnvSpec
+from minari import MinariDataset
+from minari.storage.datasets_root_dir import get_dataset_path
+from stable_baselines3 import SAC
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.utils import set_random_seed
+
+from sb3_tap.collect.envs import env_dataset_name, env_spec_of
+from sb3_tap.collect.replay import replay_buffer_episodes
+from sb3_tap.collect.rollouts import collect_episodes, mean_return, random_policy_score
+from sb3_tap.collect.writer import write_dataset
+
+DATASET_NAMES = ("expert", "medium", "medium-replay")
+MEDIUM_BASELINES = ("zero", "random")
+
+# Seed offsets of the environments besides SAC's training env, so that no two streams repeat each other.
+EVAL_SEED_OFFSET = 10_000
+RANDOM_POLICY_SEED_OFFSET = 20_000
+ROLLOUT_SEED_OFFSETS = {"expert": 30_000, "medium": 40_000}
+
+
+@dataclass
+class Checkpoint:
+    """
+    One evaluated SAC checkpoint.
+
+    :param step: environment steps at the checkpoint.
+    :param path: saved model.
+    :param mean_return: mean evaluation return (deterministic actions).
+    :param std_return: std of the evaluation returns.
+    """
+
+    step: int
+    path: str
+    mean_return: float
+    std_return: float
+
+
+class CheckpointEvalCallback(BaseCallback):
+    """
+    Save and evaluate the model every ``checkpoint_freq`` steps and at the end of training.
+
+    :param eval_env: the evaluation environment (deterministic actions).
+    :param checkpoint_freq: save and evaluate every this many environment steps.
+    :param eval_episodes: evaluation episodes per checkpoint.
+    :param save_dir: folder of the saved checkpoints.
+    :param verbose: 1 prints each checkpoint's evaluation.
+    """
+
+    def __init__(self, eval_env: gym.Env, checkpoint_freq: int, eval_episodes: int, save_dir: Path, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        self.eval_env = eval_env
+        self.checkpoint_freq = checkpoint_freq
+        self.eval_episodes = eval_episodes
+        self.save_dir = save_dir
+        self.checkpoints: list[Checkpoint] = []
+
+    def _checkpoint(self) -> None:
+        path = self.save_dir / f"sac_{self.num_timesteps}_steps.zip"
+        self.model.save(path)
+        mean, std = evaluate_policy(
+            self.model, self.eval_env, n_eval_episodes=self.eval_episodes, deterministic=True, warn=False
+        )
+        assert isinstance(mean, float) and isinstance(std, float)
+        self.checkpoints.append(Checkpoint(int(self.num_timesteps), str(path), mean, std))
+        if self.verbose:
+            print(f"step {self.num_timesteps}: eval return {mean:.1f} +- {std:.1f}")
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps % self.checkpoint_freq == 0:
+            self._checkpoint()
+        return True
+
+    def _on_training_end(self) -> None:
+        if not self.checkpoints or self.checkpoints[-1].step != self.num_timesteps:
+            self._checkpoint()
+
+
+def choose_checkpoints(
+    checkpoints: Sequence[Checkpoint], medium_fraction: float, baseline: float = 0.0
+) -> tuple[Checkpoint, Checkpoint]:
+    """
+    Pick the expert (best evaluation return) and medium checkpoints.
+
+    The medium checkpoint's return is the closest to ``baseline + medium_fraction * (expert - baseline)``; with the
+    default baseline 0 that is ``medium_fraction`` x the expert's return, as in D4RL. It is a different checkpoint
+    from the expert whenever there are at least two.
+
+    :param checkpoints: evaluated checkpoints.
+    :param medium_fraction: target fraction of the expert's return.
+    :param baseline: return counted as 0 % (use the random policy's for environments with negative returns).
+    :return: ``(expert, medium)``.
+    """
+    if not checkpoints:
+        raise ValueError("No checkpoints to choose from")
+    expert = max(checkpoints, key=lambda c: c.mean_return)
+    target = baseline + medium_fraction * (expert.mean_return - baseline)
+    candidates = [c for c in checkpoints if c is not expert] or [expert]
+    medium = min(candidates, key=lambda c: (abs(c.mean_return - target), c.step))
+    return expert, medium
+
+
+def _check_options(datasets: Sequence[str], medium_baseline: str) -> None:
+    """Raise ``ValueError`` for a dataset name that is not one of :data:`DATASET_NAMES`, or an unknown baseline."""
+    unknown = set(datasets) - set(DATASET_NAMES)
+    if unknown:
+        raise ValueError(f"Unknown dataset names {sorted(unknown)}; expected some of {list(DATASET_NAMES)}")
+    if medium_baseline not in MEDIUM_BASELINES:
+        raise ValueError(f"medium_baseline must be one of {list(MEDIUM_BASELINES)}, got {medium_baseline!r}")
+
+
+def _refuse_existing(ids: Mapping[str, str], overwrite: bool) -> None:
+    """Raise ``FileExistsError`` for datasets that exist, unless they are to be overwritten (checked before training,
+    so that a long run does not fail at the very end)."""
+    existing = [dataset_id for dataset_id in ids.values() if get_dataset_path(dataset_id).exists()]
+    if existing and not overwrite:
+        raise FileExistsError(f"Datasets {existing} already exist; pass overwrite=True (--overwrite) to replace them")
+
+
+def train_sac(
+    spec: EnvSpec,
+    sac_steps: int,
+    checkpoint_dir: Path,
+    *,
+    checkpoint_freq: int,
+    eval_episodes: int,
+    learning_starts: int,
+    seed: int,
+    progress_bar: bool,
+    device: str,
+    verbose: int,
+    sac_kwargs: dict[str, Any] | None,
+) -> tuple[SAC, list[Checkpoint]]:
+    """
+    Train SAC online, saving and evaluating checkpoints; its replay buffer keeps every transition in order.
+
+    :param spec: the environment.
+    :param sac_steps: training steps.
+    :param checkpoint_dir: folder of the checkpoints.
+    :param checkpoint_freq: save and evaluate a checkpoint every this many steps.
+    :param eval_episodes: evaluation episodes per checkpoint.
+    :param learning_starts: SAC ``learning_starts`` (random warm-up steps).
+    :param seed: seed of SAC and its environments.
+    :param progress_bar: show SB3's progress bar.
+    :param device: torch device.
+    :param verbose: 1 prints each checkpoint's evaluation.
+    :param sac_kwargs: other SAC keyword arguments.
+    :return: the trained model and its evaluated checkpoints.
+    """
+    set_random_seed(seed)
+    env = gym.make(spec)
+    eval_env = gym.make(spec)
+    eval_env.reset(seed=seed + EVAL_SEED_OFFSET)
+    policy_name = "MultiInputPolicy" if isinstance(env.observation_space, spaces.Dict) else "MlpPolicy"
+    kwargs = dict(sac_kwargs or {})
+    # The medium-replay dataset needs every transition in order, so the buffer must not wrap around.
+    # One more than the steps: a buffer filled to exactly its size wraps (pos back to 0, full), and the first
+    # sac_steps transitions could then no longer be told apart from a buffer that has overwritten them.
+    kwargs["buffer_size"] = max(int(kwargs.get("buffer_size", 1_000_000)), sac_steps + 1)
+    model = SAC(policy_name, env, learning_starts=learning_starts, seed=seed, device=device, verbose=0, **kwargs)
+    callback = CheckpointEvalCallback(eval_env, checkpoint_freq, eval_episodes, checkpoint_dir, verbose)
+    model.learn(total_timesteps=sac_steps, callback=callback, progress_bar=progress_bar)
+    return model, callback.checkpoints
+
+
+def checkpoint_rollouts(
+    checkpoint: Checkpoint, spec: EnvSpec, n_steps: int, seed: int, device: str, progress: bool
+) -> list[dict[str, Any]]:
+    """
+    Episodes of a saved SAC checkpoint with stochastic actions (the last one completed, so at least ``n_steps`` steps).
+
+    :param checkpoint: the checkpoint.
+    :param spec: the environment.
+    :param n_steps: steps to collect.
+    :param seed: seed of the resets and of the action space.
+    :param device: torch device of the loaded model.
+    :param progress: show a progress bar.
+    :return: the episodes.
+    """
+    agent = SAC.load(checkpoint.path, device=device)
+    env = gym.make(spec)
+    env.action_space.seed(seed)
+
+    def act(obs: Any) -> np.ndarray:
+        return agent.predict(obs, deterministic=False)[0]
+
+    return collect_episodes(env, act, n_steps=n_steps, seed=seed, progress=progress)
+
+
+def _descriptions(env_id: str, sac_steps: int, dataset_steps: int, chosen: tuple[Checkpoint, Checkpoint]) -> dict[str, str]:
+    """The metadata description of each dataset: what it holds and which SAC run made it.
+
+    :param env_id: the environment id.
+    :param sac_steps: SAC training steps.
+    :param dataset_steps: steps of the expert and medium datasets.
+    :param chosen: the expert and medium checkpoints.
+    """
+    expert, medium = chosen
+    source = f"SAC {sac_steps} steps, expert checkpoint step {expert.step}, medium checkpoint step {medium.step}"
+    contents = {
+        "expert": f"{dataset_steps} steps of the best checkpoint, stochastic actions",
+        "medium": f"{dataset_steps} steps of the medium checkpoint, stochastic actions",
+        "medium-replay": "the SAC replay buffer up to the medium checkpoint",
+    }
+    return {name: f"D4RL-style '{name}' dataset for {env_id}: {what} ({source})." for name, what in contents.items()}
+
+
+def _write_summary(
+    path: Path,
+    spec: EnvSpec,
+    written: Mapping[str, MinariDataset],
+    checkpoints: Sequence[Checkpoint],
+    chosen: tuple[Checkpoint, Checkpoint],
+    reference_scores: tuple[float, float],
+) -> None:
+    """The run's record as JSON: datasets, checkpoints, the chosen ones (expert, medium), reference scores (min, max)."""
+    expert, medium = chosen
+    summary = {
+        "env": spec.id,
+        "datasets": {name: dataset.spec.dataset_id for name, dataset in written.items()},
+        "checkpoints": [asdict(c) for c in checkpoints],
+        "expert_step": expert.step,
+        "medium_step": medium.step,
+        "ref_min_score": reference_scores[0],
+        "ref_max_score": reference_scores[1],
+    }
+    path.write_text(json.dumps(summary, indent=2))
+
+
+def generate_datasets(
+    env_id: str,
+    namespace: str,
+    sac_steps: int,
+    *,
+    checkpoint_freq: int = 10_000,
+    eval_episodes: int = 5,
+    dataset_steps: int = 200_000,
+    medium_fraction: float = 0.4,
+    medium_baseline: str = "zero",
+    learning_starts: int = 100,
+    random_episodes: int = 100,
+    work_dir: str | Path | None = None,
+    datasets: Sequence[str] = DATASET_NAMES,
+    seed: int = 0,
+    overwrite: bool = False,
+    progress_bar: bool = True,
+    device: str = "auto",
+    verbose: int = 1,
+    sac_kwargs: dict[str, Any] | None = None,
+) -> dict[str, MinariDataset]:
+    """
+    Train SAC and write the D4RL-style datasets ``NAMESPACE/ENVNAME/{expert,medium,medium-replay}-v0``.
+
+    :param env_id: Gymnasium environment id, e.g. ``"Hopper-v5"``.
+    :param namespace: Minari namespace of the datasets.
+    :param sac_steps: SAC training steps.
+    :param checkpoint_freq: save and evaluate a checkpoint every this many steps.
+    :param eval_episodes: evaluation episodes per checkpoint.
+    :param dataset_steps: steps of the expert and medium datasets (the last episode is completed).
+    :param medium_fraction: the medium checkpoint's evaluation return is the closest to this fraction of the expert's.
+    :param medium_baseline: ``"zero"`` (fraction of the raw return, D4RL) or ``"random"`` (fraction of the way from
+        the random policy's return to the expert's: use it when returns are negative).
+    :param learning_starts: SAC ``learning_starts`` (random warm-up steps).
+    :param random_episodes: episodes of the uniform random policy for ``ref_min_score``.
+    :param work_dir: folder for checkpoints and the summary (default ``runs/collect/NAMESPACE/ENVNAME``).
+    :param datasets: which of ``expert``, ``medium``, ``medium-replay`` to write.
+    :param seed: seed of SAC, the environments and the rollouts.
+    :param overwrite: replace existing datasets.
+    :param progress_bar: show progress bars.
+    :param device: torch device of SAC.
+    :param verbose: 1 prints progress messages.
+    :param sac_kwargs: other SAC keyword arguments (the defaults are SB3's).
+    :return: the written datasets by name.
+    """
+    _check_options(datasets, medium_baseline)
+    spec = env_spec_of(env_id)
+    env_name = env_dataset_name(spec)
+    ids = {name: f"{namespace}/{env_name}/{name}-v0" for name in datasets}
+    _refuse_existing(ids, overwrite)
+    work = Path(work_dir) if work_dir is not None else Path("runs") / "collect" / namespace / env_name
+    (work / "checkpoints").mkdir(parents=True, exist_ok=True)
+    model, checkpoints = train_sac(
+        spec,
+        sac_steps,
+        work / "checkpoints",
+        checkpoint_freq=checkpoint_freq,
+        eval_episodes=eval_episodes,
+        learning_starts=learning_starts,
+        seed=seed,
+        progress_bar=progress_bar,
+        device=device,
+        verbose=verbose,
+        sac_kwargs=sac_kwargs,
+    )
+
+    if verbose:
+        print(f"Random policy return over {random_episodes} episodes ...")
+    ref_min_score = random_policy_score(gym.make(spec), random_episodes, seed=seed + RANDOM_POLICY_SEED_OFFSET)
+    expert, medium = choose_checkpoints(checkpoints, medium_fraction, ref_min_score if medium_baseline == "random" else 0.0)
+    if verbose:
+        print(
+            f"expert: step {expert.step} (eval {expert.mean_return:.1f}); medium: step {medium.step} "
+            f"(eval {medium.mean_return:.1f}); random: {ref_min_score:.1f}"
+        )
+
+    def rollouts(name: str, checkpoint: Checkpoint) -> list[dict[str, Any]]:
+        return checkpoint_rollouts(checkpoint, spec, dataset_steps, seed + ROLLOUT_SEED_OFFSETS[name], device, progress_bar)
+
+    # The expert data defines ref_max_score, so it is collected even when only the other datasets are written.
+    expert_episodes = rollouts("expert", expert)
+    ref_max_score = mean_return(expert_episodes)
+    assert isinstance(model.action_space, spaces.Box)
+    action_space = model.action_space
+    episodes_of = {
+        "expert": lambda: expert_episodes,
+        "medium": lambda: rollouts("medium", medium),
+        "medium-replay": lambda: replay_buffer_episodes(model.replay_buffer, medium.step, action_space),
+    }
+    descriptions = _descriptions(spec.id, sac_steps, dataset_steps, (expert, medium))
+    written = {
+        name: write_dataset(
+            ids[name],
+            episodes_of[name](),
+            spec,
+            ref_min_score=ref_min_score,
+            ref_max_score=ref_max_score,
+            algorithm_name="SAC (stable-baselines3)",
+            description=descriptions[name],
+            overwrite=overwrite,
+        )
+        for name in DATASET_NAMES  # in this order whatever the order of ``datasets``
+        if name in ids
+    }
+    _write_summary(work / "summary.json", spec, written, checkpoints, (expert, medium), (ref_min_score, ref_max_score))
+    if verbose:
+        for dataset in written.values():
+            print(f"wrote {dataset.spec.dataset_id}: {dataset.total_episodes} episodes, {dataset.total_steps} steps")
+    return written
