@@ -13,6 +13,7 @@ from torch import nn
 
 from sb3_tap.common.policies import OfflinePolicy
 from sb3_tap.common.transition_algorithm import TransitionOfflineAlgorithm
+from sb3_tap.common.updates import gradient_step
 
 
 class BCPolicy(OfflinePolicy):
@@ -97,7 +98,5 @@ class BC(TransitionOfflineAlgorithm):
         self._update_learning_rate(self.policy.optimizer)
         with self.autocast():
             loss = self.policy.loss(batch["observations"], batch["actions"])
-        self.policy.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        self.policy.optimizer.step()
+        gradient_step(self.policy.optimizer, loss)
         return {"train/actor_loss": loss.detach()}

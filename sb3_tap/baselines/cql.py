@@ -32,6 +32,7 @@ from torch import nn
 from sb3_tap.common.mlp import GaussianActor, QNetworks, freeze, set_learning_rate, split_net_arch
 from sb3_tap.common.policies import OfflinePolicy
 from sb3_tap.common.transition_algorithm import TransitionOfflineAlgorithm
+from sb3_tap.common.updates import gradient_step
 
 
 class CQLPolicy(OfflinePolicy):
@@ -199,89 +200,141 @@ class CQL(TransitionOfflineAlgorithm):
             scores = torch.cat([q_sampled, q_data.unsqueeze(-1)], dim=-1)
         return self.temperature * torch.logsumexp(scores / self.temperature, dim=-1)
 
-    def train_step(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor | float]:
-        policy = self.policy
-        critic_lr = self.lr_schedule(self._current_progress_remaining)
-        set_learning_rate(policy.critic_optimizer, critic_lr)
-        set_learning_rate(policy.alpha_prime_optimizer, critic_lr)
-        obs, actions, next_obs = batch["observations"], batch["actions"], batch["next_observations"]
-        batch_size, action_dim, n = obs.shape[0], actions.shape[-1], self.n_actions
-        metrics: dict[str, torch.Tensor | float] = {"train/learning_rate": critic_lr}
+    def _update_ent_coef(self, log_pi: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor | float]]:
+        """SAC's automatic entropy tuning towards ``target_entropy`` (when ``ent_coef="auto"``); returns the coefficient
+        to use in this update and the metrics.
 
-        # Entropy coefficient, from the current policy's actions at s (as in SAC).
-        with self.autocast():
-            pi_actions, log_pi = policy.actor.action_log_prob(obs)
+        :param log_pi: log-probabilities of the current policy's actions at s
+        """
+        policy = self.policy
+        metrics: dict[str, torch.Tensor | float] = {}
         if self.ent_coef == "auto":
             ent_coef_loss = -(policy.log_ent_coef * (log_pi.detach() + self._target_entropy)).mean()
-            policy.ent_coef_optimizer.zero_grad(set_to_none=True)
-            ent_coef_loss.backward()
-            policy.ent_coef_optimizer.step()
+            gradient_step(policy.ent_coef_optimizer, ent_coef_loss)
             metrics["train/ent_coef_loss"] = ent_coef_loss.detach()
-        ent_coef = policy.log_ent_coef.detach().exp()
+        return policy.log_ent_coef.detach().exp(), metrics
 
-        # Critic: TD target, and the actions of the conservative penalty (no gradient into the actor).
+    def _td_target(self, batch: dict[str, torch.Tensor], ent_coef: torch.Tensor) -> torch.Tensor:
+        """``r + gamma (1 - done) min Q_target(s', a')`` with ``a' ~ pi(s')`` (minus the entropy term with
+        ``backup_entropy``); no gradient.
+
+        :param batch: the minibatch
+        :param ent_coef: the entropy coefficient of this update
+        """
+        next_obs = batch["next_observations"]
         with torch.no_grad(), self.autocast():
-            next_actions, next_log_pi = policy.actor.action_log_prob(next_obs)
-            next_q = policy.critic_target.min_q(next_obs, next_actions)
+            next_actions, next_log_pi = self.policy.actor.action_log_prob(next_obs)
+            next_q = self.policy.critic_target.min_q(next_obs, next_actions)
             if self.backup_entropy:
                 next_q = next_q - ent_coef * next_log_pi
-            td_target = batch["rewards"] + self.gamma * (1.0 - batch["terminations"]) * next_q
+            return batch["rewards"] + self.gamma * (1.0 - batch["terminations"]) * next_q
+
+    def _penalty_actions(self, obs: torch.Tensor, next_obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The ``3 n_actions`` actions per state of the log-sum-exp estimate (uniform, pi(s), pi(s')) and each one's
+        log-density under its proposal: ``(B, 3 n, |A|)`` and ``(B, 3 n)``; no gradient into the actor.
+
+        :param obs: normalised observations s
+        :param next_obs: normalised next observations s'
+        """
+        batch_size, action_dim, n = obs.shape[0], self.policy.action_dim, self.n_actions
+        actor = self.policy.actor
+        with torch.no_grad(), self.autocast():
             random_actions = torch.rand(batch_size, n, action_dim, device=obs.device) * 2.0 - 1.0
-            current_actions, current_log_pi = policy.actor.action_log_prob(obs.unsqueeze(1).expand(-1, n, -1))
-            next_state_actions, next_state_log_pi = policy.actor.action_log_prob(next_obs.unsqueeze(1).expand(-1, n, -1))
+            current_actions, current_log_pi = actor.action_log_prob(obs.unsqueeze(1).expand(-1, n, -1))
+            next_state_actions, next_state_log_pi = actor.action_log_prob(next_obs.unsqueeze(1).expand(-1, n, -1))
             uniform_log_density = torch.full((batch_size, n), action_dim * math.log(0.5), device=obs.device)
             log_densities = torch.cat([uniform_log_density, current_log_pi, next_state_log_pi], dim=1)
+        return torch.cat([random_actions, current_actions, next_state_actions], dim=1), log_densities
+
+    def _update_alpha_prime(self, penalty: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor | float]]:
+        """The Lagrangian variant's dual step on alpha' (``lagrange=True``): alpha' grows while the weighted gap is
+        above ``target_action_gap``; returns the penalty to add to the critic loss and the metrics.
+
+        :param penalty: ``min_q_weight * gap`` per critic
+        """
+        alpha_prime = self.policy.log_alpha_prime.exp().clamp(0.0, 1e6)
+        alpha_prime_loss = -(alpha_prime * (penalty.detach() - self.target_action_gap)).mean()
+        gradient_step(self.policy.alpha_prime_optimizer, alpha_prime_loss)
+        metrics: dict[str, torch.Tensor | float] = {
+            "train/alpha_prime": alpha_prime.detach(),
+            "train/alpha_prime_loss": alpha_prime_loss.detach(),
+        }
+        return alpha_prime.detach() * (penalty - self.target_action_gap), metrics
+
+    def _update_critic(self, batch: dict[str, torch.Tensor], ent_coef: torch.Tensor) -> dict[str, torch.Tensor | float]:
+        """Critics: the TD loss plus the conservative penalty ``alpha (logsumexp_a Q(s, a) - Q(s, a_data))`` (and the
+        Lagrange multiplier's update); returns the metrics.
+
+        :param batch: the minibatch
+        :param ent_coef: the entropy coefficient of this update
+        """
+        obs, n = batch["observations"], self.n_actions
+        td_target = self._td_target(batch, ent_coef)
+        sampled_actions, log_densities = self._penalty_actions(obs, batch["next_observations"])
         # One critic pass over the dataset action and the 3 n sampled actions, all at s.
-        all_actions = torch.cat([actions.unsqueeze(1), random_actions, current_actions, next_state_actions], dim=1)
+        all_actions = torch.cat([batch["actions"].unsqueeze(1), sampled_actions], dim=1)
         with self.autocast():
-            q_all = policy.critic(obs.unsqueeze(1).expand(-1, 1 + 3 * n, -1), all_actions).float()
+            q_all = self.policy.critic(obs.unsqueeze(1).expand(-1, 1 + 3 * n, -1), all_actions).float()
         q_data, q_sampled = q_all[:, :, 0], q_all[:, :, 1:]
         td_loss = (q_data - td_target.float()).pow(2).mean(dim=1).sum()
         # Conservative gap per critic: E_s[logsumexp_a Q(s, a)] - E_{(s,a)~D}[Q(s, a)].
         gap = self._conservative_logsumexp(q_sampled, q_data, log_densities).mean(dim=1) - q_data.mean(dim=1)
         penalty = self.min_q_weight * gap
+        metrics: dict[str, torch.Tensor | float] = {}
         if self.lagrange:
-            alpha_prime = policy.log_alpha_prime.exp().clamp(0.0, 1e6)
-            alpha_prime_loss = -(alpha_prime * (penalty.detach() - self.target_action_gap)).mean()
-            policy.alpha_prime_optimizer.zero_grad(set_to_none=True)
-            alpha_prime_loss.backward()
-            policy.alpha_prime_optimizer.step()
-            penalty = alpha_prime.detach() * (penalty - self.target_action_gap)
-            metrics["train/alpha_prime"] = alpha_prime.detach()
-            metrics["train/alpha_prime_loss"] = alpha_prime_loss.detach()
+            penalty, metrics = self._update_alpha_prime(penalty)
         critic_loss = td_loss + penalty.sum()
-        policy.critic_optimizer.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        policy.critic_optimizer.step()
+        gradient_step(self.policy.critic_optimizer, critic_loss)
+        return {
+            **metrics,
+            "train/critic_loss": critic_loss.detach(),
+            "train/td_loss": td_loss.detach(),
+            "train/cql_penalty": penalty.detach().sum(),
+            "train/conservative_gap": gap.detach().mean(),
+            "train/q_data_mean": q_data.detach().mean(),
+            "train/q_random_mean": q_sampled[:, :, :n].detach().mean(),
+            "train/q_policy_mean": q_sampled[:, :, n : 2 * n].detach().mean(),
+        }
 
-        # Actor: SAC's loss against the updated critic (behaviour cloning during the first policy_bc_steps updates).
+    def _update_actor(
+        self, batch: dict[str, torch.Tensor], pi_actions: torch.Tensor, log_pi: torch.Tensor, ent_coef: torch.Tensor
+    ) -> dict[str, torch.Tensor | float]:
+        """Actor: SAC's loss against the updated critic (behaviour cloning during the first ``policy_bc_steps``
+        updates); returns the metrics.
+
+        :param batch: the minibatch
+        :param pi_actions: the current policy's actions at s, drawn before the critic's update (with their graph)
+        :param log_pi: their log-probabilities (with their graph)
+        :param ent_coef: the entropy coefficient of this update
+        """
+        policy, obs = self.policy, batch["observations"]
         # The critic's weights need no gradient here; only the path to the actions does.
         policy.critic.requires_grad_(False)
         with self.autocast():
             if self.num_timesteps < self.policy_bc_steps:
-                actor_loss = (ent_coef * log_pi - policy.actor.log_prob(obs, actions)).mean()
+                actor_loss = (ent_coef * log_pi - policy.actor.log_prob(obs, batch["actions"])).mean()
             else:
                 q_pi = policy.critic.min_q(obs, pi_actions).float()
                 actor_loss = (ent_coef * log_pi - q_pi).mean()
         policy.critic.requires_grad_(True)
-        policy.actor_optimizer.zero_grad(set_to_none=True)
-        actor_loss.backward()
-        policy.actor_optimizer.step()
-        polyak_update(policy.critic.parameters(), policy.critic_target.parameters(), self.tau)
+        gradient_step(policy.actor_optimizer, actor_loss)
+        return {
+            "train/actor_loss": actor_loss.detach(),
+            "train/ent_coef": ent_coef,
+            "train/entropy": -log_pi.detach().mean(),
+            "train/actor_learning_rate": policy.actor_optimizer.param_groups[0]["lr"],
+        }
 
-        metrics.update(
-            {
-                "train/critic_loss": critic_loss.detach(),
-                "train/td_loss": td_loss.detach(),
-                "train/cql_penalty": penalty.detach().sum(),
-                "train/conservative_gap": gap.detach().mean(),
-                "train/q_data_mean": q_data.detach().mean(),
-                "train/q_random_mean": q_sampled[:, :, :n].detach().mean(),
-                "train/q_policy_mean": q_sampled[:, :, n : 2 * n].detach().mean(),
-                "train/actor_loss": actor_loss.detach(),
-                "train/ent_coef": ent_coef,
-                "train/entropy": -log_pi.detach().mean(),
-                "train/actor_learning_rate": policy.actor_optimizer.param_groups[0]["lr"],
-            }
-        )
-        return metrics
+    def train_step(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor | float]:
+        policy = self.policy
+        critic_lr = self.lr_schedule(self._current_progress_remaining)
+        set_learning_rate(policy.critic_optimizer, critic_lr)
+        set_learning_rate(policy.alpha_prime_optimizer, critic_lr)
+        # The current policy's actions at s, drawn once: for the entropy coefficient and, after the critic, the actor.
+        with self.autocast():
+            pi_actions, log_pi = policy.actor.action_log_prob(batch["observations"])
+        ent_coef, ent_coef_metrics = self._update_ent_coef(log_pi)
+        critic_metrics = self._update_critic(batch, ent_coef)
+        actor_metrics = self._update_actor(batch, pi_actions, log_pi, ent_coef)
+        polyak_update(policy.critic.parameters(), policy.critic_target.parameters(), self.tau)
+        return {"train/learning_rate": critic_lr, **ent_coef_metrics, **critic_metrics, **actor_metrics}

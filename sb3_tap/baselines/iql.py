@@ -35,6 +35,7 @@ from sb3_tap.common.mlp import (
 )
 from sb3_tap.common.policies import OfflinePolicy
 from sb3_tap.common.transition_algorithm import TransitionOfflineAlgorithm
+from sb3_tap.common.updates import gradient_step
 
 
 def expectile_loss(diff: torch.Tensor, expectile: float) -> torch.Tensor:
@@ -193,6 +194,48 @@ class IQL(TransitionOfflineAlgorithm):
             actor_lr *= 0.5 * (1.0 + math.cos(math.pi * (1.0 - progress)))
         return critic_lr, actor_lr
 
+    def _update_value(self, obs: torch.Tensor, target_q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Value: expectile regression towards the target critic on dataset actions; returns ``(V(s), loss)``.
+
+        :param obs: normalised observations
+        :param target_q: the target critics' minimum at the dataset actions
+        """
+        with self.autocast():
+            value = self.policy.value(obs).float()
+            value_loss = expectile_loss(target_q - value, self.expectile)
+        gradient_step(self.policy.value_optimizer, value_loss)
+        return value, value_loss
+
+    def _update_actor(
+        self, obs: torch.Tensor, actions: torch.Tensor, advantage: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Actor: advantage-weighted regression, weights ``exp(beta A)`` clipped; returns ``(weights, loss)``.
+
+        :param obs: normalised observations
+        :param actions: dataset actions (in [-1, 1])
+        :param advantage: ``Q_target(s, a) - V(s)`` with the updated value
+        """
+        weights = torch.exp(self.temperature * advantage).clamp(max=self.max_weight)
+        with self.autocast():
+            log_prob = self.policy.actor_log_prob(obs, actions).float()
+            actor_loss = -(weights * log_prob).mean()
+        gradient_step(self.policy.actor_optimizer, actor_loss)
+        return weights, actor_loss
+
+    def _update_critic(self, batch: dict[str, torch.Tensor], next_value: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Critic: one-step TD target through V(s'), never through an action the dataset does not contain; returns
+        ``(Q(s, a), loss)``.
+
+        :param batch: the minibatch
+        :param next_value: ``V(s')`` of the updated value
+        """
+        td_target = batch["rewards"] + self.gamma * (1.0 - batch["terminations"]) * next_value
+        with self.autocast():
+            q_values = self.policy.critic(batch["observations"], batch["actions"]).float()
+            critic_loss = (q_values - td_target).pow(2).mean(dim=1).sum()
+        gradient_step(self.policy.critic_optimizer, critic_loss)
+        return q_values, critic_loss
+
     def train_step(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor | float]:
         policy = self.policy
         critic_lr, actor_lr = self._learning_rates()
@@ -203,35 +246,12 @@ class IQL(TransitionOfflineAlgorithm):
 
         with torch.no_grad(), self.autocast():
             target_q = policy.critic_target.min_q(obs, actions).float()
-
-        # Value: expectile regression towards the target critic on dataset actions.
-        with self.autocast():
-            value = policy.value(obs).float()
-            value_loss = expectile_loss(target_q - value, self.expectile)
-        policy.value_optimizer.zero_grad(set_to_none=True)
-        value_loss.backward()
-        policy.value_optimizer.step()
-
-        # Actor: advantage-weighted regression with the updated value.
-        with torch.no_grad(), self.autocast():
+        value, value_loss = self._update_value(obs, target_q)
+        with torch.no_grad(), self.autocast():  # the actor's and the critic's targets use the updated value
             advantage = target_q - policy.value(obs).float()
             next_value = policy.value(batch["next_observations"]).float()
-        weights = torch.exp(self.temperature * advantage).clamp(max=self.max_weight)
-        with self.autocast():
-            log_prob = policy.actor_log_prob(obs, actions).float()
-            actor_loss = -(weights * log_prob).mean()
-        policy.actor_optimizer.zero_grad(set_to_none=True)
-        actor_loss.backward()
-        policy.actor_optimizer.step()
-
-        # Critic: one-step TD target through V(s'), never through an action the dataset does not contain.
-        td_target = batch["rewards"] + self.gamma * (1.0 - batch["terminations"]) * next_value
-        with self.autocast():
-            q_values = policy.critic(obs, actions).float()
-            critic_loss = (q_values - td_target).pow(2).mean(dim=1).sum()
-        policy.critic_optimizer.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        policy.critic_optimizer.step()
+        weights, actor_loss = self._update_actor(obs, actions, advantage)
+        q_values, critic_loss = self._update_critic(batch, next_value)
         polyak_update(policy.critic.parameters(), policy.critic_target.parameters(), self.tau)
 
         metrics: dict[str, torch.Tensor | float] = {

@@ -25,6 +25,7 @@ from torch import nn
 from sb3_tap.common.mlp import DeterministicActor, QNetworks, freeze, set_learning_rate, split_net_arch
 from sb3_tap.common.policies import OfflinePolicy
 from sb3_tap.common.transition_algorithm import TransitionOfflineAlgorithm
+from sb3_tap.common.updates import gradient_step
 
 
 class TD3BCPolicy(OfflinePolicy):
@@ -116,48 +117,63 @@ class TD3BC(TransitionOfflineAlgorithm):
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_actor_metrics"]
 
-    def train_step(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor | float]:
-        policy = self.policy
-        learning_rate = self.lr_schedule(self._current_progress_remaining)
-        set_learning_rate(policy.critic_optimizer, learning_rate)
-        set_learning_rate(policy.actor_optimizer, learning_rate)
-        obs, actions = batch["observations"], batch["actions"]
+    def _update_critic(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """Critics: TD3's clipped double-Q target with target policy smoothing; returns ``(Q(s, a), loss)``.
 
+        :param batch: the minibatch
+        """
+        policy = self.policy
         with torch.no_grad(), self.autocast():
             # Target policy smoothing: the target is an average over nearby actions, not the (overfit) argmax.
-            noise = (torch.randn_like(actions) * self.policy_noise).clamp(-self.noise_clip, self.noise_clip)
+            noise = (torch.randn_like(batch["actions"]) * self.policy_noise).clamp(-self.noise_clip, self.noise_clip)
             next_actions = (policy.actor_target(batch["next_observations"]) + noise).clamp(-1.0, 1.0)
             next_q = policy.critic_target.min_q(batch["next_observations"], next_actions)
             td_target = batch["rewards"] + self.gamma * (1.0 - batch["terminations"]) * next_q.float()
         with self.autocast():
-            q_values = policy.critic(obs, actions).float()
+            q_values = policy.critic(batch["observations"], batch["actions"]).float()
             critic_loss = (q_values - td_target).pow(2).mean(dim=1).sum()
-        policy.critic_optimizer.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        policy.critic_optimizer.step()
+        gradient_step(policy.critic_optimizer, critic_loss)
+        return q_values, critic_loss
 
+    def _update_actor(self, obs: torch.Tensor, actions: torch.Tensor) -> dict[str, torch.Tensor | float]:
+        """Actor: maximise the first critic, normalised by its mean magnitude, plus behaviour cloning; returns the
+        actor's metrics.
+
+        :param obs: normalised observations
+        :param actions: dataset actions (in [-1, 1])
+        """
+        policy = self.policy
+        policy.critic.requires_grad_(False)  # only the path to the actions needs gradients
+        with self.autocast():
+            pi_actions = policy.actor(obs)
+            q_pi = policy.critic.q1(obs, pi_actions).float()
+            lmbda = self.alpha / q_pi.abs().mean().detach()
+            bc_loss = (pi_actions.float() - actions).pow(2).mean()
+            actor_loss = -lmbda * q_pi.mean() + bc_loss
+        policy.critic.requires_grad_(True)
+        gradient_step(policy.actor_optimizer, actor_loss)
+        return {
+            "train/actor_loss": actor_loss.detach(),
+            "train/bc_loss": bc_loss.detach(),
+            "train/lambda": lmbda,
+            "train/q_pi_mean": q_pi.detach().mean(),
+        }
+
+    def _update_targets(self) -> None:
+        """Polyak averaging of the target critics and actor towards the trained ones."""
+        polyak_update(self.policy.critic.parameters(), self.policy.critic_target.parameters(), self.tau)
+        polyak_update(self.policy.actor.parameters(), self.policy.actor_target.parameters(), self.tau)
+
+    def train_step(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor | float]:
+        learning_rate = self.lr_schedule(self._current_progress_remaining)
+        set_learning_rate(self.policy.critic_optimizer, learning_rate)
+        set_learning_rate(self.policy.actor_optimizer, learning_rate)
+        q_values, critic_loss = self._update_critic(batch)
         # The base counts updates after train_step: this is update number self._n_updates + 1, as TD3's total_it.
         if (self._n_updates + 1) % self.policy_delay == 0:
-            policy.critic.requires_grad_(False)  # only the path to the actions needs gradients
-            with self.autocast():
-                pi_actions = policy.actor(obs)
-                q_pi = policy.critic.q1(obs, pi_actions).float()
-                lmbda = self.alpha / q_pi.abs().mean().detach()
-                bc_loss = (pi_actions.float() - actions).pow(2).mean()
-                actor_loss = -lmbda * q_pi.mean() + bc_loss
-            policy.critic.requires_grad_(True)
-            policy.actor_optimizer.zero_grad(set_to_none=True)
-            actor_loss.backward()
-            policy.actor_optimizer.step()
-            polyak_update(policy.critic.parameters(), policy.critic_target.parameters(), self.tau)
-            polyak_update(policy.actor.parameters(), policy.actor_target.parameters(), self.tau)
             # Reported on every update until the next actor update: the base averages each metric over all updates.
-            self._actor_metrics = {
-                "train/actor_loss": actor_loss.detach(),
-                "train/bc_loss": bc_loss.detach(),
-                "train/lambda": lmbda,
-                "train/q_pi_mean": q_pi.detach().mean(),
-            }
+            self._actor_metrics = self._update_actor(batch["observations"], batch["actions"])
+            self._update_targets()
         return {
             "train/critic_loss": critic_loss.detach(),
             "train/q_mean": q_values.detach().mean(),

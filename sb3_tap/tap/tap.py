@@ -27,6 +27,7 @@ from sb3_tap.common.policies import OfflinePolicy
 from sb3_tap.common.sampling import ArraySampler
 from sb3_tap.common.schedules import LR_SCHEDULES, check_warmup, stage_learning_rate, warmup_updates
 from sb3_tap.common.settings import check_choice, check_seed, is_integer, is_number, replace_settings
+from sb3_tap.common.updates import gradient_step
 from sb3_tap.data import EpisodeData, TrajectoryWindows, token_slices
 from sb3_tap.data.windows import REWARD_STATS, TERMINAL_REWARDS
 from sb3_tap.tap.planning import PlannerConfig
@@ -355,11 +356,7 @@ class TAP(OfflineAlgorithm):
             update_learning_rate(optimizer, rate)
         else:  # also a train_step outside learn (no stages known yet)
             self._update_learning_rate(optimizer)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        grad_norm = torch.nn.utils.clip_grad_norm_(module.parameters(), self.max_grad_norm)
-        optimizer.step()
-        return grad_norm
+        return gradient_step(optimizer, loss, clip=module, max_grad_norm=self.max_grad_norm)
 
     def _vqvae_step(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor | float]:
         tokens, mask = batch["tokens"], batch["mask"]

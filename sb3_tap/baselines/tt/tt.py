@@ -33,6 +33,7 @@ from sb3_tap.common.policies import OfflinePolicy
 from sb3_tap.common.sampling import ArraySampler
 from sb3_tap.common.settings import check_seed, replace_settings
 from sb3_tap.common.transformer import configure_adamw
+from sb3_tap.common.updates import gradient_step
 from sb3_tap.data import EpisodeData, TrajectoryWindows, token_slices
 
 # Planning settings a trained model may not change: TT's value tokens were discretised returns under this discount.
@@ -305,10 +306,7 @@ class TT(OfflineAlgorithm):
         self._update_learning_rate(optimizer)
         with self.autocast():
             loss = self.policy.model.loss(batch["tokens"], batch["mask"], self._dimension_weights())
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        grad_norm = torch.nn.utils.clip_grad_norm_(self.policy.model.parameters(), self.max_grad_norm)
-        optimizer.step()
+        grad_norm = gradient_step(optimizer, loss, clip=self.policy.model, max_grad_norm=self.max_grad_norm)
         return {"train/loss": loss.detach(), "train/grad_norm": grad_norm.detach()}
 
     def set_planning(self, **changes: Any) -> None:
