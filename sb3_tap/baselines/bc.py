@@ -27,6 +27,8 @@ class BCPolicy(OfflinePolicy):
     :param gaussian: learn a state-dependent Gaussian (maximum likelihood) instead of a deterministic regression
     """
 
+    constructor_attributes: ClassVar[tuple[str, ...]] = ("net_arch", "activation_fn", "gaussian")
+
     def __init__(
         self,
         observation_space: spaces.Space,
@@ -44,11 +46,6 @@ class BCPolicy(OfflinePolicy):
         self.net = nn.Sequential(*create_mlp(self.obs_dim, out_dim, self.net_arch, activation_fn))
         self.distribution = SquashedDiagGaussianDistribution(self.action_dim) if gaussian else None
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=lr_schedule(1))
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        data.update(net_arch=self.net_arch, activation_fn=self.activation_fn, gaussian=self.gaussian)
-        return data
 
     def _mean_log_std(self, normalized_obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         mean, log_std = self.net(normalized_obs).chunk(2, dim=-1)

@@ -50,6 +50,16 @@ class CQLPolicy(OfflinePolicy):
     :param log_std_bounds: clamp range of the actor's state-dependent log-std
     """
 
+    constructor_attributes: ClassVar[tuple[str, ...]] = (
+        "actor_learning_rate",
+        "net_arch",
+        "activation_fn",
+        "n_critics",
+        "initial_ent_coef",
+        "initial_alpha_prime",
+        "log_std_bounds",
+    )
+
     def __init__(
         self,
         observation_space: spaces.Space,
@@ -86,19 +96,6 @@ class CQLPolicy(OfflinePolicy):
         self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=critic_lr)
         self.ent_coef_optimizer = torch.optim.Adam([self.log_ent_coef], lr=actor_learning_rate)
         self.alpha_prime_optimizer = torch.optim.Adam([self.log_alpha_prime], lr=critic_lr)
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        data.update(
-            actor_learning_rate=self.actor_learning_rate,
-            net_arch=self.net_arch,
-            activation_fn=self.activation_fn,
-            n_critics=self.n_critics,
-            initial_ent_coef=self.initial_ent_coef,
-            initial_alpha_prime=self.initial_alpha_prime,
-            log_std_bounds=self.log_std_bounds,
-        )
-        return data
 
     def _predict(self, observation: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
         return self.actor(self.normalize_observation(observation.float()), deterministic=deterministic)

@@ -62,6 +62,15 @@ class IQLPolicy(OfflinePolicy):
     :param log_std_bounds: clamp range of the Gaussian actor's state-independent log-std
     """
 
+    constructor_attributes: ClassVar[tuple[str, ...]] = (
+        "actor_learning_rate",
+        "net_arch",
+        "activation_fn",
+        "n_critics",
+        "deterministic_actor",
+        "log_std_bounds",
+    )
+
     def __init__(
         self,
         observation_space: spaces.Space,
@@ -103,18 +112,6 @@ class IQLPolicy(OfflinePolicy):
         self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=actor_learning_rate or critic_lr)
         self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=critic_lr)
         self.value_optimizer = torch.optim.Adam(self.value.parameters(), lr=critic_lr)
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        data.update(
-            actor_learning_rate=self.actor_learning_rate,
-            net_arch=self.net_arch,
-            activation_fn=self.activation_fn,
-            n_critics=self.n_critics,
-            deterministic_actor=self.deterministic_actor,
-            log_std_bounds=self.log_std_bounds,
-        )
-        return data
 
     def actor_log_prob(self, normalized_obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """Per-sample log-likelihood of dataset actions (minus the squared error for the deterministic actor)."""

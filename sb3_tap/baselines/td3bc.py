@@ -39,6 +39,8 @@ class TD3BCPolicy(OfflinePolicy):
     :param n_critics: number of critics
     """
 
+    constructor_attributes: ClassVar[tuple[str, ...]] = ("net_arch", "activation_fn", "n_critics")
+
     def __init__(
         self,
         observation_space: spaces.Space,
@@ -59,11 +61,6 @@ class TD3BCPolicy(OfflinePolicy):
         self.critic_target = freeze(copy.deepcopy(self.critic))
         self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=lr_schedule(1))
         self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=lr_schedule(1))
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        data.update(net_arch=self.net_arch, activation_fn=self.activation_fn, n_critics=self.n_critics)
-        return data
 
     def _predict(self, observation: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
         # A deterministic policy: no exploration noise is added offline, whatever ``deterministic`` says.

@@ -3,4 +3,4 @@
 from sb3_tap.collect.cli import main
 
 if __name__ == "__main__":
-    main()
+    main(prog="python -m sb3_tap.collect")  # not "__main__.py"

@@ -10,9 +10,14 @@ from sb3_tap.collect.sac import DATASET_NAMES, MEDIUM_BASELINES, generate_datase
 DESCRIPTION = "D4RL-style dataset generation with Stable-Baselines3 SAC, written as Minari datasets."
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of ``python -m sb3_tap.collect``."""
-    parser = argparse.ArgumentParser(description=DESCRIPTION, formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
+    """The argument parser of ``python -m sb3_tap.collect``.
+
+    :param prog: the program name of the usage line (default: argparse's, the script's name, e.g. ``sb3-tap``)
+    """
+    parser = argparse.ArgumentParser(
+        prog=prog, description=DESCRIPTION, formatter_class=argparse.ArgumentDefaultsHelpFormatter
+    )
     parser.add_argument("--env", required=True, help="Gymnasium environment id, e.g. Hopper-v5")
     parser.add_argument("--namespace", required=True, help="Minari namespace of the datasets")
     parser.add_argument("--sac-steps", type=int, required=True, help="SAC training steps")
@@ -32,28 +37,14 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> None:
+def main(argv: Sequence[str] | None = None, prog: str | None = None) -> None:
     """
     Command line entry point.
 
     :param argv: arguments (default: ``sys.argv[1:]``).
+    :param prog: the program name of the usage line (see :func:`build_parser`).
     """
-    args = build_parser().parse_args(argv)
-    generate_datasets(
-        args.env,
-        args.namespace,
-        args.sac_steps,
-        checkpoint_freq=args.checkpoint_freq,
-        eval_episodes=args.eval_episodes,
-        dataset_steps=args.dataset_steps,
-        medium_fraction=args.medium_fraction,
-        medium_baseline=args.medium_baseline,
-        learning_starts=args.learning_starts,
-        random_episodes=args.random_episodes,
-        work_dir=args.work_dir,
-        datasets=args.datasets,
-        seed=args.seed,
-        overwrite=args.overwrite,
-        progress_bar=not args.no_progress,
-        device=args.device,
-    )
+    options = vars(build_parser(prog).parse_args(argv))
+    # The parser's destinations are generate_datasets' parameter names, but for --env and --no-progress.
+    env_id, progress_bar = options.pop("env"), not options.pop("no_progress")
+    generate_datasets(env_id, progress_bar=progress_bar, **options)

@@ -14,8 +14,9 @@
 
 from __future__ import annotations
 
+import functools
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -231,6 +232,47 @@ def _descriptions(env_id: str, sac_steps: int, dataset_steps: int, chosen: tuple
     return {name: f"D4RL-style '{name}' dataset for {env_id}: {what} ({source})." for name, what in contents.items()}
 
 
+def _random_policy_reference(spec: EnvSpec, n_episodes: int, seed: int, verbose: int) -> float:
+    """``ref_min_score``: the mean return of a uniform random policy over ``n_episodes`` episodes."""
+    if verbose:
+        print(f"Random policy return over {n_episodes} episodes ...")
+    return random_policy_score(gym.make(spec), n_episodes, seed=seed + RANDOM_POLICY_SEED_OFFSET)
+
+
+def _write_sac_datasets(
+    ids: Mapping[str, str],
+    episodes_of: Mapping[str, Callable[[], list[dict[str, Any]]]],
+    spec: EnvSpec,
+    descriptions: Mapping[str, str],
+    reference_scores: tuple[float, float],
+    overwrite: bool,
+) -> dict[str, MinariDataset]:
+    """Write each requested dataset, in the order of :data:`DATASET_NAMES` whatever the order of the request.
+
+    :param ids: name -> Minari id of the datasets to write
+    :param episodes_of: name -> a function collecting its episodes (called only for the datasets written, in turn)
+    :param spec: the environment
+    :param descriptions: name -> metadata description
+    :param reference_scores: ``(ref_min_score, ref_max_score)``
+    :param overwrite: replace existing datasets
+    :return: name -> the written dataset
+    """
+    return {
+        name: write_dataset(
+            ids[name],
+            episodes_of[name](),
+            spec,
+            ref_min_score=reference_scores[0],
+            ref_max_score=reference_scores[1],
+            algorithm_name="SAC (stable-baselines3)",
+            description=descriptions[name],
+            overwrite=overwrite,
+        )
+        for name in DATASET_NAMES
+        if name in ids
+    }
+
+
 def _write_summary(
     path: Path,
     spec: EnvSpec,
@@ -319,9 +361,7 @@ def generate_datasets(
         sac_kwargs=sac_kwargs,
     )
 
-    if verbose:
-        print(f"Random policy return over {random_episodes} episodes ...")
-    ref_min_score = random_policy_score(gym.make(spec), random_episodes, seed=seed + RANDOM_POLICY_SEED_OFFSET)
+    ref_min_score = _random_policy_reference(spec, random_episodes, seed, verbose)
     expert, medium = choose_checkpoints(checkpoints, medium_fraction, ref_min_score if medium_baseline == "random" else 0.0)
     if verbose:
         print(
@@ -329,34 +369,19 @@ def generate_datasets(
             f"(eval {medium.mean_return:.1f}); random: {ref_min_score:.1f}"
         )
 
-    def rollouts(name: str, checkpoint: Checkpoint) -> list[dict[str, Any]]:
-        return checkpoint_rollouts(checkpoint, spec, dataset_steps, seed + ROLLOUT_SEED_OFFSETS[name], device, progress_bar)
-
+    rollouts = functools.partial(checkpoint_rollouts, spec=spec, n_steps=dataset_steps, device=device, progress=progress_bar)
     # The expert data defines ref_max_score, so it is collected even when only the other datasets are written.
-    expert_episodes = rollouts("expert", expert)
+    expert_episodes = rollouts(expert, seed=seed + ROLLOUT_SEED_OFFSETS["expert"])
     ref_max_score = mean_return(expert_episodes)
     assert isinstance(model.action_space, spaces.Box)
     action_space = model.action_space
-    episodes_of = {
+    episodes_of = {  # collected when written, in turn
         "expert": lambda: expert_episodes,
-        "medium": lambda: rollouts("medium", medium),
+        "medium": lambda: rollouts(medium, seed=seed + ROLLOUT_SEED_OFFSETS["medium"]),
         "medium-replay": lambda: replay_buffer_episodes(model.replay_buffer, medium.step, action_space),
     }
     descriptions = _descriptions(spec.id, sac_steps, dataset_steps, (expert, medium))
-    written = {
-        name: write_dataset(
-            ids[name],
-            episodes_of[name](),
-            spec,
-            ref_min_score=ref_min_score,
-            ref_max_score=ref_max_score,
-            algorithm_name="SAC (stable-baselines3)",
-            description=descriptions[name],
-            overwrite=overwrite,
-        )
-        for name in DATASET_NAMES  # in this order whatever the order of ``datasets``
-        if name in ids
-    }
+    written = _write_sac_datasets(ids, episodes_of, spec, descriptions, (ref_min_score, ref_max_score), overwrite)
     _write_summary(work / "summary.json", spec, written, checkpoints, (expert, medium), (ref_min_score, ref_max_score))
     if verbose:
         for dataset in written.values():

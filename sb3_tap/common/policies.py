@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pathlib
 import pickle
-from typing import Any, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch
@@ -31,6 +31,9 @@ class OfflinePolicy(BasePolicy):
 
     obs_mean: torch.Tensor  # buffers
     obs_std: torch.Tensor
+    #: constructor arguments a subclass keeps as attributes of the same name: saved with the policy, so that
+    #: ``policy.save`` / ``Policy.load`` (and SB3) rebuild it with them
+    constructor_attributes: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, observation_space: spaces.Space, action_space: spaces.Space, squash_output: bool = False) -> None:
         if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
@@ -49,6 +52,7 @@ class OfflinePolicy(BasePolicy):
         # acting, its optimizers get a zero learning rate; the algorithm's ``load`` restores training state.
         # (SB3's dummy schedule, as a schedule class: a function could only be stored by pickling it)
         data["lr_schedule"] = ConstantSchedule(0.0)
+        data.update({name: getattr(self, name) for name in self.constructor_attributes})
         return data
 
     def save(self, path: str | pathlib.Path) -> None:
