@@ -296,7 +296,7 @@ def _write_summary(
 
 
 def generate_datasets(
-    env_id: str,
+    env_id: str | EnvSpec,
     namespace: str,
     sac_steps: int,
     *,
@@ -319,7 +319,7 @@ def generate_datasets(
     """
     Train SAC and write the D4RL-style datasets ``NAMESPACE/ENVNAME/{expert,medium,medium-replay}-v0``.
 
-    :param env_id: Gymnasium environment id, e.g. ``"Hopper-v5"``.
+    :param env_id: Gymnasium environment id, e.g. ``"Hopper-v5"``, or its spec (e.g. with another time limit).
     :param namespace: Minari namespace of the datasets.
     :param sac_steps: SAC training steps.
     :param checkpoint_freq: save and evaluate a checkpoint every this many steps.

@@ -62,7 +62,7 @@ def collect(seed: int = 0, work_dir: str | Path | None = None) -> None:
     spec = dataclasses.replace(gym.spec(ENV_ID), max_episode_steps=MAX_EPISODE_STEPS)
     print(f"[quickstart] 1/3 collecting datasets: SAC for {SAC_STEPS} steps on {ENV_ID} (episodes of <= {MAX_EPISODE_STEPS})")
     generate_datasets(
-        spec,  # type: ignore[arg-type]  # generate_datasets goes through env_spec_of, which takes a spec as well
+        spec,
         NAMESPACE,
         SAC_STEPS,
         checkpoint_freq=1000,
