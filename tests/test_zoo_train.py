@@ -92,9 +92,11 @@ def test_train_then_evaluate(tiny_dataset_id: str, tmp_path: Path, capsys: pytes
     assert main(["evaluate", "--path", str(run.path), "--episodes", "3", "--n-envs", "2", "--no-progress"]) == 0
     out = capsys.readouterr().out
     assert "normalized score:" in out and "ms per predict call" in out and "episode length" in out
-    report = json.loads((run.path / "evaluation.json").read_text())
+    report_file = run.path / "evaluation_final_seed0_3ep_2envs.json"  # one report per model / seeds / episodes / envs
+    report = json.loads(report_file.read_text())
     assert report["episodes"] == 3 and len(report["returns"]) == 3 and report["n_envs"] == 2
-    assert report["model"].endswith("best_model.zip")
+    assert report["model"].endswith(f"{slug}.zip") and report["model_label"] == "final"  # the final model by default
+    assert report["command"] == f"sb3-tap evaluate --path {run.path} --model final --seed 0 --episodes 3 --n-envs 2"
     assert report["latency_ms"]["per_env_median"] == pytest.approx(report["latency_ms"]["per_call_median"] / 2)
 
     # planning settings changed at evaluation time: recorded in the report, written where --output says
@@ -103,7 +105,7 @@ def test_train_then_evaluate(tiny_dataset_id: str, tmp_path: Path, capsys: pytes
     assert main([*argv, "--planning", "beam_width:8", "horizon:3", "--output", str(tmp_path / "b8.json")]) == 0
     assert f"wrote {tmp_path / 'b8.json'}" in capsys.readouterr().out
     assert json.loads((tmp_path / "b8.json").read_text())["planning"] == {"beam_width": 8, "horizon": 3}
-    assert json.loads((run.path / "evaluation.json").read_text())["planning"] == {}  # the default report is kept
+    assert json.loads(report_file.read_text())["planning"] == {}  # the default report is kept
     err = bad(capsys, [*argv, "--planning", "beam:8"])
     assert "--planning: unknown planning setting(s) beam; expected some of: horizon" in err
     assert "--planning item 'beam_width' is not key:value" in bad(capsys, [*argv, "--planning", "beam_width"])
@@ -114,8 +116,8 @@ def test_train_then_evaluate(tiny_dataset_id: str, tmp_path: Path, capsys: pytes
     from sb3_tap.tap import TAP
 
     BaseAlgorithm.save(TAP.load(run.best_model), run.best_model)
-    assert "--allow-pickle (only for files you trust)" in bad(capsys, argv)
-    assert main([*argv, "--allow-pickle", "--output", str(tmp_path / "old.json")]) == 0
+    assert "--allow-pickle (only for files you trust)" in bad(capsys, [*argv, "--model", "best"])
+    assert main([*argv, "--model", "best", "--allow-pickle", "--output", str(tmp_path / "old.json")]) == 0
 
     # rl-zoo numbering: the next run of the same algorithm and dataset gets the next index
     assert main(train_args(tiny_dataset_id, tmp_path, params=[*TINY_TAP, "n_timesteps:5", "eval_episodes:0"])) == 0

@@ -8,7 +8,9 @@ It is a :class:`stable_baselines3.common.base_class.BaseAlgorithm`, so SB3's log
   when something (e.g. ``EvalCallback``) asks for it;
 - ``learn(total_timesteps)`` counts gradient updates: one ``train_step`` per timestep, one callback ``on_step`` per
   update;
-- ``save()`` never stores the dataset, and ``load(path)`` needs none (pass ``dataset=`` to ``load`` to resume training);
+- ``save()`` never stores the dataset, and ``load(path)`` needs none (pass ``dataset=`` to ``load`` to resume training):
+  the model keeps what evaluating it needs (the evaluation env's spec and the reference scores, an
+  :class:`~sb3_tap.data.EvaluationInfo`), so ``make_eval_env()`` works without the dataset;
   the file's ``data`` is JSON only and ``load`` runs no code from the file (:mod:`sb3_tap.common.model_files`);
   ``save(path, include_optimizer=False)`` leaves the optimizers' state out (a deployable file, a third of the size);
 - a NaN or inf loss or gradient norm stops ``learn`` with a :class:`TrainingDivergedError`.
@@ -24,9 +26,11 @@ import math
 import pathlib
 import time
 import warnings
+from collections.abc import Sequence
 from contextlib import AbstractContextManager, nullcontext
 from typing import Any, ClassVar, NoReturn, TypeVar
 
+import gymnasium as gym
 import numpy as np
 import torch
 from gymnasium import spaces
@@ -48,8 +52,9 @@ from sb3_tap.common.callbacks import list_checkpoints
 from sb3_tap.common.model_files import ModelFileError, data_to_safe_json, read_model_file, write_model_file
 from sb3_tap.common.policies import OfflinePolicy
 from sb3_tap.common.sampling import ArraySampler
-from sb3_tap.data import EpisodeData, load_episodes, recover_eval_env, resolve_datasets
+from sb3_tap.data import EpisodeData, EvaluationInfo, evaluation_info, load_episodes, recover_eval_env, resolve_datasets
 from sb3_tap.data.episodes import DatasetLike  # also imported from here by the algorithms
+from sb3_tap.data.scores import normalize_returns
 
 SelfOfflineAlgorithm = TypeVar("SelfOfflineAlgorithm", bound="OfflineAlgorithm")
 
@@ -127,6 +132,8 @@ class OfflineAlgorithm(BaseAlgorithm):
     :param policy: policy class or alias from ``policy_aliases`` (e.g. ``"MlpPolicy"``)
     :param dataset: Minari dataset id, list of ids (concatenated, e.g. medium + expert), or a loaded ``MinariDataset``;
         may be None only when loading a saved model
+    :param download: download dataset ids that are not found locally from Minari's server (``minari.download_dataset``;
+        Minari's public datasets such as ``mujoco/hopper/medium-v0``)
     :param env: optional env, VecEnv or env id used for evaluation; its spaces must match the dataset's
     :param learning_rate: learning rate (constant or schedule of the remaining progress)
     :param batch_size: minibatch size of one gradient update
@@ -159,6 +166,7 @@ class OfflineAlgorithm(BaseAlgorithm):
         verbose: int = 0,
         device: torch.device | str = "auto",
         seed: int | None = None,
+        download: bool = False,
         _init_setup_model: bool = True,
     ) -> None:
         super().__init__(
@@ -178,6 +186,8 @@ class OfflineAlgorithm(BaseAlgorithm):
         self.batch_size = batch_size
         self.mixed_precision = mixed_precision
         self.dataset_ids: list[str] = []
+        # the evaluation env's spec and the reference scores, saved with the model (None: loaded from an older file)
+        self.evaluation_info: EvaluationInfo | None = None
         self._episodes: EpisodeData | None = None
         self._sampler: ArraySampler | None = None
         self._generator: torch.Generator | None = None
@@ -185,7 +195,8 @@ class OfflineAlgorithm(BaseAlgorithm):
         # loaded from a file saved with include_optimizer=False: the next learn() warns that the optimizers restart
         self._optimizer_state_missing = False
         if dataset is not None:
-            self.set_dataset(dataset)
+            # downloaded (and loaded) first: set_dataset, which subclasses extend, takes what it always took
+            self.set_dataset(resolve_datasets(dataset, download=True) if download else dataset)
         elif _init_setup_model and self.env is None:
             raise ValueError(
                 f"{type(self).__name__} needs a dataset (a Minari id, a list of ids or a MinariDataset), got none"
@@ -197,7 +208,11 @@ class OfflineAlgorithm(BaseAlgorithm):
     # Data and env
 
     def set_dataset(self, dataset: DatasetLike) -> None:
-        """Attach the training dataset (checked against the model's spaces); it is loaded, never saved."""
+        """Attach the training dataset (checked against the model's spaces); it is loaded, never saved (what evaluating
+        the model needs from it is: :attr:`evaluation_info`).
+
+        :param dataset: Minari dataset id, list of ids, or a loaded ``MinariDataset``
+        """
         datasets = resolve_datasets(dataset)
         episodes = load_episodes(datasets)
         data_spaces = (episodes.observation_space, episodes.action_space)
@@ -213,13 +228,14 @@ class OfflineAlgorithm(BaseAlgorithm):
         else:
             self.observation_space, self.action_space = data_spaces
         self.dataset_ids = list(episodes.dataset_ids)
+        self.evaluation_info = evaluation_info(datasets, episodes)
         self._episodes = episodes
         self._sampler = None
 
     def get_env(self) -> VecEnv | None:
-        """The env given at construction, or one recovered from the dataset's spec (wrapped like SB3 wraps envs)."""
-        if self.env is None and self.dataset_ids:
-            env = self._wrap_env(recover_eval_env(self.dataset_ids), self.verbose)
+        """The env given at construction, or one rebuilt from the dataset's spec (wrapped like SB3 wraps envs)."""
+        if self.env is None and (self.evaluation_info is not None or self.dataset_ids):
+            env = self._wrap_env(self._recover_env(), self.verbose)
             message = describe_spaces_mismatch(
                 (self.observation_space, self.action_space),
                 (env.observation_space, env.action_space),
@@ -231,12 +247,51 @@ class OfflineAlgorithm(BaseAlgorithm):
             self.env, self.n_envs = env, env.num_envs
         return self.env
 
-    def make_eval_env(self) -> GymEnv:
-        """A fresh evaluation env recovered from the dataset's spec, in a ``Monitor`` (for ``EvalCallback`` /
-        ``evaluate_policy``, which report the true episode returns through it)."""
+    def make_eval_env(self, **make_kwargs: Any) -> GymEnv:
+        """A fresh evaluation env, in a ``Monitor`` (for ``EvalCallback`` / ``evaluate_policy``, which report the true
+        episode returns through it).
+
+        It is rebuilt from the spec the model keeps (:attr:`evaluation_info`: the dataset's evaluation env, as Minari's
+        ``recover_environment`` makes it), so it needs no dataset. A model loaded from a file saved before models kept
+        that spec recovers the env from its dataset, which must then be available.
+
+        :param make_kwargs: passed to ``gymnasium.make`` (e.g. ``render_mode="rgb_array"``)
+        :raises ValueError: when neither a stored spec nor the dataset is available, saying which is missing
+        """
+        return Monitor(self._recover_env(**make_kwargs))
+
+    def _recover_env(self, **make_kwargs: Any) -> gym.Env:
+        info = self.evaluation_info
+        if info is not None and info.env_spec is not None:
+            return info.make_env(**make_kwargs)
         if not self.dataset_ids:
-            raise ValueError("no dataset id is known to recover an evaluation env from; pass an env explicitly")
-        return Monitor(recover_eval_env(self.dataset_ids))
+            raise ValueError(
+                f"this {type(self).__name__} knows no dataset to recover an evaluation env from (no dataset was given and "
+                "its file stores no evaluation env spec); pass an env explicitly"
+            )
+        try:
+            return recover_eval_env(self.dataset_ids, **make_kwargs)
+        except ValueError as error:
+            raise ValueError(
+                f"this {type(self).__name__} stores no evaluation env spec (its file was saved by an earlier version of "
+                f"sb3_tap), so its env is recovered from its dataset {self.dataset_ids}, which is not available: "
+                f"{error} Make the dataset available, pass an env explicitly, or save the model again with its "
+                f"dataset attached ({type(self).__name__}.load(path, dataset=...).save(path)) to store the spec"
+            ) from error
+
+    def normalized_score(self, returns: float | Sequence[float] | np.ndarray) -> np.ndarray:
+        """The D4RL-convention normalised score of episode returns: ``100 * (return - ref_min) / (ref_max - ref_min)``,
+        0 for the dataset's ``ref_min_score`` (e.g. a random policy), 100 for its ``ref_max_score`` (e.g. an expert);
+        what Minari's ``get_normalized_score`` gives x100. From the references the model keeps: no dataset needed.
+
+        :param returns: undiscounted episode return(s)
+        :raises ValueError: when the model knows no reference scores (its dataset had none, or an older file)
+        """
+        references = self.evaluation_info.references if self.evaluation_info is not None else None
+        if references is None:
+            why = "its dataset has no ref_min_score / ref_max_score" if self.evaluation_info else "its file stores none"
+            raise ValueError(f"this {type(self).__name__} knows no reference scores to normalise returns by ({why})")
+        return normalize_returns(returns, references)
 
     # ----------------------------------------------------------------------------------------------------------------
     # What subclasses supply
@@ -585,6 +640,7 @@ class OfflineAlgorithm(BaseAlgorithm):
         force_reset: bool = True,
         dataset: DatasetLike | None = None,
         allow_pickle: bool = False,
+        download: bool = False,
         **kwargs: Any,
     ) -> SelfOfflineAlgorithm:
         """Load a saved model; no dataset is needed to predict. Pass ``dataset=`` to continue training.
@@ -606,6 +662,7 @@ class OfflineAlgorithm(BaseAlgorithm):
         :param force_reset: kept for SB3's signature
         :param dataset: the dataset to continue training on
         :param allow_pickle: unpickle SB3's pickled entries: this runs code stored in the file, only for files you trust
+        :param download: download ``dataset`` ids that are not found locally from Minari's server
         :param kwargs: planning settings, or attributes to overwrite
         :raises UnsafeModelFileError: for a file with pickled entries, without ``allow_pickle``
         :raises ModelFileError: for a truncated file or one that is not a model
@@ -660,5 +717,5 @@ class OfflineAlgorithm(BaseAlgorithm):
         if planning:
             model.set_planning(**planning)
         if dataset is not None:
-            model.set_dataset(dataset)
+            model.set_dataset(resolve_datasets(dataset, download=True) if download else dataset)
         return model

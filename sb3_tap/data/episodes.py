@@ -32,6 +32,8 @@ DatasetLike: TypeAlias = str | MinariDataset | Sequence[str | MinariDataset]
 #: Actions may exceed the action-space bounds by this fraction of the bound range (at least this much in absolute terms)
 #: before they are rejected: float32 round-off of actions stored at exactly +-1 must not fail the check.
 ACTION_BOUND_TOLERANCE = 1e-4
+#: Namespace of the project's own D4RL-style datasets (generated with ``sb3-tap collect``, not on Minari's server).
+LOCAL_NAMESPACE = "sb3tap"
 
 
 def _datasets_root() -> str:
@@ -57,30 +59,86 @@ def _unknown_dataset_error(dataset_id: str, reason: str) -> ValueError:
         f"MINARI_DATASETS_PATH in use: {_datasets_root()!r} "
         f"(path looked up: {str(get_dataset_path(dataset_id))!r}). "
         f"Local datasets found: {shown or 'none'}. "
-        f"Set MINARI_DATASETS_PATH to the folder that holds it, or download it with `minari download {dataset_id}`."
+        f"Set MINARI_DATASETS_PATH to the folder that holds it, or {download_hint(dataset_id)}."
     )
 
 
-def _load_one(dataset_id: str) -> MinariDataset:
+def download_hint(dataset_id: str) -> str:
+    """How to get ``dataset_id``: the download options for Minari's public datasets, ``sb3-tap collect`` for the
+    project's own ``sb3tap/*`` ones (which are not on Minari's server)."""
+    if dataset_id.startswith(f"{LOCAL_NAMESPACE}/"):
+        return (
+            f"generate it: the {LOCAL_NAMESPACE}/* datasets are not on Minari's server, they are made with "
+            "`sb3-tap collect` (the commands are in the README, section Datasets); Minari's public datasets such as "
+            "mujoco/hopper/medium-v0 download with download=True"
+        )
+    return (
+        f"download it from Minari's server: dataset=... with download=True (Python), --download (sb3-tap train), or "
+        f"`minari download {dataset_id}`"
+    )
+
+
+def _load_one(dataset_id: str, download: bool = False) -> MinariDataset:
     if not isinstance(dataset_id, str) or not dataset_id:
         raise ValueError(f"Expected a Minari dataset id (str) or a MinariDataset, got {dataset_id!r}")
-    data_path = get_dataset_path(dataset_id) / "data"
-    if not data_path.is_dir():
-        raise _unknown_dataset_error(dataset_id, "not found locally")
+    if not is_local(dataset_id):
+        if not download:
+            raise _unknown_dataset_error(dataset_id, "not found locally")
+        download_dataset(dataset_id)
     try:
         return minari.load_dataset(dataset_id)
     except (FileNotFoundError, ValueError) as error:
         raise _unknown_dataset_error(dataset_id, f"{type(error).__name__}: {error}") from error
 
 
-def resolve_datasets(dataset: DatasetLike) -> list[MinariDataset]:
+def is_local(dataset_id: str) -> bool:
+    """Whether ``dataset_id`` lies under the current Minari root (a malformed id does not).
+
+    :param dataset_id: Minari dataset id
+    """
+    try:
+        return (get_dataset_path(dataset_id) / "data").is_dir()
+    except Exception:  # Minari's id parser rejects malformed ids with several error types
+        return False
+
+
+class DatasetDownloadError(ValueError):
+    """A Minari dataset that could not be downloaded (offline, or not on Minari's server)."""
+
+
+def download_dataset(dataset_id: str) -> None:
+    """Download ``dataset_id`` from Minari's server into the current Minari root, with Minari's own function.
+
+    :param dataset_id: Minari dataset id (e.g. ``mujoco/hopper/medium-v0``)
+    :raises DatasetDownloadError: naming the id, the cause and the command to retry, when the download fails
+    """
+    try:
+        minari.download_dataset(dataset_id)
+    # Offline, Minari's HTTP client raises its connection errors; an unknown id is Minari's ValueError
+    except Exception as error:
+        cause = " ".join(str(error).split())[:300]
+        raise DatasetDownloadError(
+            f"could not download Minari dataset {dataset_id!r} ({type(error).__name__}: {cause}). Downloading needs "
+            f"network access to Minari's server; retry when online with `minari download {dataset_id}` (it goes to "
+            f"MINARI_DATASETS_PATH={_datasets_root()!r}), or point MINARI_DATASETS_PATH at a folder that holds it"
+        ) from error
+    if not is_local(dataset_id):
+        raise DatasetDownloadError(
+            f"Minari reported no error downloading {dataset_id!r}, but it is not under {_datasets_root()!r}; expected "
+            f"{str(get_dataset_path(dataset_id))!r}"
+        )
+
+
+def resolve_datasets(dataset: DatasetLike, download: bool = False) -> list[MinariDataset]:
     """
     Turn dataset ids and/or loaded datasets into a list of ``MinariDataset``.
 
     :param dataset: a Minari dataset id, a ``MinariDataset``, or a sequence of them (concatenated by the loaders).
+    :param download: download ids that are not found locally from Minari's server (``minari.download_dataset``).
     :return: the loaded datasets, in order.
     :raises ValueError: for an unknown / not-downloaded id (naming the datasets root in use, the local datasets and
-        the ``minari download`` command), or an empty sequence.
+        how to get it), or an empty sequence.
+    :raises DatasetDownloadError: when ``download`` is asked and the download fails (e.g. offline).
     """
     if isinstance(dataset, (str, MinariDataset)):
         items: list[str | MinariDataset] = [dataset]
@@ -88,7 +146,7 @@ def resolve_datasets(dataset: DatasetLike) -> list[MinariDataset]:
         items = list(dataset)
     if not items:
         raise ValueError("Expected at least one Minari dataset id or MinariDataset, got an empty sequence")
-    return [item if isinstance(item, MinariDataset) else _load_one(item) for item in items]
+    return [item if isinstance(item, MinariDataset) else _load_one(item, download) for item in items]
 
 
 @dataclass
@@ -430,7 +488,13 @@ def recover_eval_env(dataset: DatasetLike, *, eval_env: bool = True, **make_kwar
     if isinstance(dataset, EpisodeData):
         dataset = list(dataset.dataset_ids)
     first = resolve_datasets(dataset)[0]
-    env = first.recover_environment(eval_env=eval_env, **make_kwargs)
-    if isinstance(env.observation_space, spaces.Dict):
-        env = FlattenGoalObservation(env)
-    return env
+    return flatten_goal_env(first.recover_environment(eval_env=eval_env, **make_kwargs))
+
+
+def flatten_goal_env(env: gym.Env) -> gym.Env:
+    """``env`` in :class:`~sb3_tap.data.spaces.FlattenGoalObservation` when its observations are a goal Dict (as the
+    loader flattens the dataset's), else ``env`` itself.
+
+    :param env: an environment
+    """
+    return FlattenGoalObservation(env) if isinstance(env.observation_space, spaces.Dict) else env

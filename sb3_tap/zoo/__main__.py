@@ -36,6 +36,10 @@ def _add_train(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--dataset", nargs="+", action="extend", default=[], metavar="ID", help="Minari dataset id(s); several are combined"
     )
+    parser.add_argument(
+        "--download", action="store_true",
+        help="download datasets not found locally from Minari's server (e.g. mujoco/hopper/medium-v0)",
+    )  # fmt: skip
     parser.add_argument("--profile", help="hyper-parameter profile of the YAML file (e.g. cpu)")
     parser.add_argument("--seed", type=int, help="seed (default: random, recorded in args.yml)")
     parser.add_argument("-tb", "--tensorboard-log", help="tensorboard root: DIR/<algo>/<run> (default: RUN_DIR/tensorboard)")
@@ -79,6 +83,7 @@ def _run_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
         verbose=args.verbose,
         progress_bar=not args.no_progress,
         command=shlex.join(["sb3-tap", *argv]),
+        download=args.download,
     )
     train(options)
     return 0
@@ -86,7 +91,11 @@ def _run_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
 
 def _add_evaluate(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "evaluate", help="evaluate a trained run", description="Run episodes with a run's model; writes evaluation.json."
+        "evaluate",
+        help="evaluate a trained run (no dataset needed)",
+        description="Run episodes with a run's model (its file rebuilds the env: no dataset needed); writes "
+        "RUN_DIR/evaluation_<model>_seed<S>_<N>ep_<E>envs.json. The run's score by convention: the final model, "
+        "env seeds from 0 (the defaults).",
     )
     parser.add_argument("--path", required=True, metavar="RUN_DIR", help="run directory")
     parser.add_argument("--episodes", type=int, help="episodes (default: the run's eval_episodes)")
@@ -94,8 +103,12 @@ def _add_evaluate(subparsers: argparse._SubParsersAction) -> None:
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument("--deterministic", action="store_true", default=None, help="deterministic actions")
     mode.add_argument("--stochastic", dest="deterministic", action="store_false", help="stochastic actions")
-    parser.add_argument("--model", choices=("auto", "best", "final"), default="auto", help="auto: best if saved, else final")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the env resets")
+    parser.add_argument(
+        "--model", choices=("final", "best", "auto"), default="final",
+        help="final (the convention for a run's score), best (chosen by the training-time evaluations), or auto: best "
+        "if saved, else final, else the newest checkpoint",
+    )  # fmt: skip
+    parser.add_argument("--seed", type=int, default=0, help="seed of the first env reset (env i: seed + i)")
     parser.add_argument("--device", default="auto")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (0: torch's default)")
     parser.add_argument("--no-progress", action="store_true")
@@ -103,7 +116,8 @@ def _add_evaluate(subparsers: argparse._SubParsersAction) -> None:
         "--planning", nargs="+", action="extend", default=[], metavar="KEY:VALUE",
         help="change planning settings of a TAP or TT model first, e.g. beam_width:128 ood_weight:100",
     )  # fmt: skip
-    parser.add_argument("--output", help="report file (default: RUN_DIR/evaluation.json)")
+    parser.add_argument("--output", help="report file (default: RUN_DIR/evaluation_<model>_seed<S>_<N>ep_<E>envs.json)")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing report (default: refuse)")
     parser.add_argument(
         "--allow-pickle", action="store_true",
         help="load a model saved in SB3's pickling format (runs code from the file: only for files you trust)",
@@ -128,6 +142,7 @@ def _run_evaluate(args: argparse.Namespace, argv: Sequence[str]) -> int:
         planning=parse_params(args.planning, option="--planning"),
         output=args.output,
         allow_pickle=args.allow_pickle,
+        overwrite=args.overwrite,
     )
     print(format_report(report))
     return 0

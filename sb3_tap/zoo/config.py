@@ -78,7 +78,7 @@ ZOO_DEFAULTS: dict[str, Any] = {
 }
 
 #: Constructor arguments the command line owns: they may not come from a YAML file.
-CLI_OWNED = {"dataset", "env", "seed", "tensorboard_log", "_init_setup_model"}
+CLI_OWNED = {"dataset", "env", "seed", "tensorboard_log", "download", "_init_setup_model"}
 
 PROFILES_KEY = "profiles"
 EXTENDS_KEY = "extends"
@@ -450,6 +450,36 @@ def constructor_kwargs(hyperparams: dict[str, Any]) -> dict[str, Any]:
         except ValueError as error:
             raise ZooError(f"learning_rate: {value!r} is not lin_<number>") from error
     return kwargs
+
+
+def profile_kwargs(
+    algo: str,
+    dataset: str | Sequence[str],
+    profile: str | None = "cpu",
+    overrides: dict[str, Any] | None = None,
+    config_dir: str | Path | None = None,
+) -> dict[str, Any]:
+    """The constructor arguments a zoo profile gives ``algo`` on ``dataset``, for use from Python::
+
+        model = TAP("MlpPolicy", dataset="mujoco/hopper/medium-v0", **profile_kwargs("tap", "mujoco/hopper/medium-v0"))
+
+    The same merging and checks as ``sb3-tap train --profile`` (:func:`resolve_hyperparams`,
+    :func:`check_hyperparams`, :func:`constructor_kwargs`), less the zoo's own keys (``n_timesteps`` and the
+    evaluation settings: see the profile in ``zoo_configs/<algo>.yml``).
+
+    :param algo: algorithm name (``tap``, ``iql``, ``cql``, ``td3bc``, ``bc``, ``tt``)
+    :param dataset: dataset id, or ids combined (the sections that match them apply; the dataset is not loaded)
+    :param profile: profile name (``cpu``: sizes that train in minutes on a CPU), or None for the base configuration
+    :param overrides: values on top, as ``-params`` would give them (e.g. ``{"batch_size": 64}``)
+    :param config_dir: folder of the YAML files (default: :func:`default_config_dir`)
+    :raises ZooError: for an unknown algorithm or profile, or a key the algorithm does not take
+    """
+    from sb3_tap.zoo.registry import get_algo_class
+
+    datasets = [dataset] if isinstance(dataset, str) else list(dataset)
+    hyperparams, sources = resolve_hyperparams(algo, datasets, profile, overrides, config_dir)
+    check_hyperparams(get_algo_class(algo), hyperparams, sources)
+    return constructor_kwargs(hyperparams)
 
 
 # --------------------------------------------------------------------------------------------------------------------

@@ -52,25 +52,37 @@ def wrapper_specs(spec: Any) -> list[tuple[type, dict[str, Any]]]:
     return parsed
 
 
-def make_env_factory(dataset_ids: Sequence[str], env_wrapper: Any = None) -> Callable[[], gym.Env]:
+def make_env_factory(
+    dataset_ids: Sequence[str],
+    env_wrapper: Any = None,
+    make_env: Callable[[], gym.Env] | None = None,
+    references: tuple[float, float] | None = None,
+) -> Callable[[], gym.Env]:
     """A function making one evaluation env: the dataset's env, ``Monitor``, then the ``env_wrapper`` wrappers.
 
     Wrappers whose constructor takes ``dataset_ids`` (e.g. :class:`sb3_tap.wrappers.NormalizedScoreWrapper`) receive
-    the run's datasets unless the YAML gives them.
+    the run's datasets unless the YAML gives them, or ``references`` as ``ref_min_score`` / ``ref_max_score`` when given
+    (a model's own references: no dataset needed).
 
     :param dataset_ids: the run's datasets (the first one's environment is used)
     :param env_wrapper: the YAML ``env_wrapper`` value
+    :param make_env: makes the ``Monitor``-wrapped env instead of recovering it from the dataset (e.g. a loaded
+        model's ``make_eval_env``, which needs no dataset)
+    :param references: ``(ref_min_score, ref_max_score)`` for the wrappers, instead of the datasets' metadata
     """
     from sb3_tap.data import recover_eval_env
 
     wrappers = wrapper_specs(env_wrapper)
 
     def make() -> gym.Env:
-        env: gym.Env = Monitor(recover_eval_env(list(dataset_ids)))
+        env: gym.Env = make_env() if make_env is not None else Monitor(recover_eval_env(list(dataset_ids)))
         for cls, kwargs in wrappers:
             if "dataset_ids" in inspect.signature(cls).parameters and "dataset_ids" not in kwargs:
                 has_refs = "ref_min_score" in kwargs or "ref_max_score" in kwargs
-                kwargs = kwargs if has_refs else {**kwargs, "dataset_ids": list(dataset_ids)}
+                if not has_refs and references is not None:
+                    kwargs = {**kwargs, "ref_min_score": references[0], "ref_max_score": references[1]}
+                elif not has_refs:
+                    kwargs = {**kwargs, "dataset_ids": list(dataset_ids)}
             try:
                 env = cls(env, **kwargs)
             except (TypeError, ValueError) as error:
@@ -81,7 +93,12 @@ def make_env_factory(dataset_ids: Sequence[str], env_wrapper: Any = None) -> Cal
 
 
 def make_eval_vec_env(
-    dataset_ids: Sequence[str], n_envs: int = 1, env_wrapper: Any = None, seed: int | None = None
+    dataset_ids: Sequence[str],
+    n_envs: int = 1,
+    env_wrapper: Any = None,
+    seed: int | None = None,
+    make_env: Callable[[], gym.Env] | None = None,
+    references: tuple[float, float] | None = None,
 ) -> DummyVecEnv:
     """``n_envs`` evaluation envs in one ``DummyVecEnv`` (the model predicts for all of them in one batched call).
 
@@ -89,10 +106,13 @@ def make_eval_vec_env(
     :param n_envs: number of envs
     :param env_wrapper: the YAML ``env_wrapper`` value
     :param seed: seed of the first reset (env i gets ``seed + i``)
+    :param make_env: makes each ``Monitor``-wrapped env (default: recovered from the dataset; see
+        :func:`make_env_factory`)
+    :param references: reference scores for wrappers that take them (see :func:`make_env_factory`)
     """
     if n_envs < 1:
         raise ZooError(f"n_envs must be >= 1, got {n_envs}")
-    factory = make_env_factory(dataset_ids, env_wrapper)
+    factory = make_env_factory(dataset_ids, env_wrapper, make_env, references)
     vec_env = DummyVecEnv([factory] * n_envs)
     if seed is not None:
         vec_env.seed(seed)

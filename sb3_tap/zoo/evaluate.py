@@ -1,5 +1,16 @@
 """``sb3-tap evaluate``: episodes of a trained run, with normalised scores and the latency of each decision.
 
+The convention for a run's score: its **final** model (``--model final``, the default), on the run's
+``eval_episodes`` episodes whose env resets are seeded ``0, 1, ...`` (``--seed 0``, the default), deterministic
+actions. The evaluations during training are a learning curve on other episodes (env seeds from ``seed + 10000`` on,
+continuing from one evaluation to the next), so their last figure differs from this one by the episodes' spread. The
+model file alone is enough: it rebuilds its env and normalises its returns without the dataset
+(:meth:`~sb3_tap.common.offline_algorithm.OfflineAlgorithm.make_eval_env`).
+
+Each evaluation writes its own report, ``RUN_DIR/evaluation_<model>_seed<S>_<N>ep_<E>envs[...].json`` (the name
+holds what changes the figure: model, seeds, episodes, envs, stochastic actions, planning changes), and never
+replaces an existing report unless asked (``overwrite=True``, ``--overwrite``).
+
 With ``n_envs > 1`` the envs step side by side in a ``DummyVecEnv`` and the model gets one batched ``predict`` call per
 step (TAP and TT plan for all envs at once). Each env runs its share of the episodes, as in SB3's ``evaluate_policy``,
 so that short episodes do not crowd out long ones.
@@ -7,7 +18,7 @@ so that short episodes do not crowd out long ones.
 
 from __future__ import annotations
 
-import json
+import re
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -19,19 +30,84 @@ from sb3_tap.zoo.errors import ZooError
 from sb3_tap.zoo.registry import get_algo_class
 from sb3_tap.zoo.runs import RunDir, dataset_slug
 
+#: Which model of a run ``evaluate`` takes by default (the documented convention; ``best`` is chosen by evaluations).
+DEFAULT_MODEL = "final"
+#: Seed of the first env reset by default (env i of the episodes' envs resets with ``seed + i``).
+DEFAULT_SEED = 0
 
-def _model_path(run: RunDir, slug: str, which: str) -> str:
+
+def model_path(run: RunDir, slug: str, which: str) -> tuple[str, str]:
+    """The model file of a run and its label (``final``, ``best`` or the checkpoint's name).
+
+    :param run: the run directory
+    :param slug: the run's dataset slug (names the final model)
+    :param which: ``"final"``, ``"best"`` or ``"auto"`` (best if saved, else final, else the newest checkpoint)
+    :raises ZooError: when the run has no such model
+    """
     final, best = run.final_model(slug), run.best_model
     if which == "best" or (which == "auto" and best.is_file()):
         if not best.is_file():
             raise ZooError(f"{run.path} has no best_model.zip (was it evaluated during training?)")
-        return str(best)
+        return str(best), "best"
     if final.is_file():
-        return str(final)
+        return str(final), "final"
     checkpoints = run.checkpoints()
     if which == "auto" and checkpoints:
-        return checkpoints[-1][1]
+        return checkpoints[-1][1], Path(checkpoints[-1][1]).stem
     raise ZooError(f"{run.path} has no final model {final.name} (is the run finished? resume it with train --resume)")
+
+
+def load_run_model(run: RunDir, which: str, device: str = "auto", allow_pickle: bool = False) -> tuple[Any, str, str]:
+    """Load a run's model (no dataset needed); returns the model, its file and its label (see :func:`model_path`).
+
+    :param run: the run directory
+    :param which: ``"final"``, ``"best"`` or ``"auto"``
+    :param device: torch device
+    :param allow_pickle: load a model file in SB3's pickling format (runs code from the file)
+    """
+    from sb3_tap.common.model_files import UnsafeModelFileError
+
+    args = run.args()
+    path, label = model_path(run, dataset_slug(list(args["datasets"])), which)
+    try:
+        model = get_algo_class(str(args["algo"])).load(path, device=device, allow_pickle=allow_pickle)
+    except UnsafeModelFileError as error:
+        raise ZooError(f"{error}; from the command line: --allow-pickle (only for files you trust)") from error
+    return model, path, label
+
+
+def report_name(label: str, seed: int, episodes: int, n_envs: int, deterministic: bool, planning: Mapping[str, Any]) -> str:
+    """The default report file name of an evaluation: one per model, seeds, episodes, envs, action mode and planning.
+
+    :param label: the model's label (``final``, ``best``, a checkpoint name)
+    :param seed: seed of the first env reset
+    :param episodes: episodes
+    :param n_envs: envs side by side
+    :param deterministic: deterministic actions
+    :param planning: planning settings changed for this evaluation
+    """
+    parts = [f"evaluation_{label}_seed{seed}_{episodes}ep_{n_envs}envs"]
+    if not deterministic:
+        parts.append("stochastic")
+    parts += [f"{key}-{value}" for key, value in sorted(planning.items())]
+    return re.sub(r"[^A-Za-z0-9_.+-]+", "-", "_".join(parts)) + ".json"
+
+
+def evaluate_command(run_path: str | Path, label: str, seed: int, episodes: int, n_envs: int) -> str:
+    """The ``sb3-tap evaluate`` command that evaluates a run's model as given (to print beside a figure).
+
+    :param run_path: the run directory
+    :param label: ``final`` or ``best``
+    :param seed: seed of the first env reset
+    :param episodes: episodes
+    :param n_envs: envs side by side
+    """
+    import shlex
+
+    return shlex.join(
+        ["sb3-tap", "evaluate", "--path", str(run_path), "--model", label, "--seed", str(seed), "--episodes", str(episodes),
+         "--n-envs", str(n_envs)]
+    )  # fmt: skip
 
 
 def run_episodes(
@@ -86,65 +162,74 @@ def evaluate(
     episodes: int | None = None,
     n_envs: int | None = None,
     deterministic: bool | None = None,
-    which: str = "auto",
-    seed: int = 0,
+    which: str = DEFAULT_MODEL,
+    seed: int = DEFAULT_SEED,
     device: str = "auto",
     threads: int = 1,
     progress_bar: bool = True,
     planning: Mapping[str, Any] | None = None,
     output: str | None = None,
     allow_pickle: bool = False,
+    overwrite: bool = False,
 ) -> dict[str, Any]:
-    """Evaluate the model of a run directory and write ``RUN_DIR/evaluation.json`` (or ``output``).
+    """Evaluate the model of a run directory (no dataset needed) and write its report (see the module docstring).
 
     :param path: run directory
     :param episodes: episodes (default: the run's ``eval_episodes``)
     :param n_envs: envs side by side (default: the run's ``n_envs``)
     :param deterministic: deterministic actions (default: the run's ``eval_deterministic``)
-    :param which: ``"best"``, ``"final"`` or ``"auto"`` (best if saved, else final, else the newest checkpoint)
+    :param which: ``"final"`` (the convention), ``"best"`` or ``"auto"`` (best if saved, else final, else the newest
+        checkpoint)
     :param seed: seed of the env resets (env i: ``seed + i``)
     :param device: torch device
     :param threads: torch intra-op threads (0: torch's default)
     :param progress_bar: progress bar over episodes
     :param planning: planning settings to change before the episodes (planners only: TAP, TT; see their
         ``set_planning``), e.g. ``{"beam_width": 128}``; recorded in the report
-    :param output: the report's file (default: ``RUN_DIR/evaluation.json``)
+    :param output: the report's file (default: ``RUN_DIR/`` + :func:`report_name`)
     :param allow_pickle: load a model file in SB3's pickling format (saved before the JSON format): this runs code
         stored in the file, only for files you trust
+    :param overwrite: replace an existing report file (otherwise an existing one is an error, before any episode)
     :return: the report (also written to the file)
     """
     import torch
 
-    from sb3_tap.data.scores import normalize_returns, reference_scores
+    from sb3_tap.common.files import write_json_atomically
+    from sb3_tap.data.scores import normalize_returns
     from sb3_tap.zoo.envs import make_eval_vec_env
-    from sb3_tap.zoo.train import check_datasets
 
     if threads > 0:
         torch.set_num_threads(threads)
     run = RunDir(Path(path)).require_run()
     args, config = run.args(), run.config()
     datasets = list(args["datasets"])
-    slug = dataset_slug(datasets)
     episodes = int(episodes if episodes is not None else config.get("eval_episodes") or 10)
     n_envs = int(n_envs if n_envs is not None else config.get("n_envs") or 1)
     deterministic = bool(config.get("eval_deterministic", True) if deterministic is None else deterministic)
     if episodes < 1 or n_envs < 1:
         raise ZooError(f"--episodes and --n-envs must be >= 1, got {episodes} and {n_envs}")
-    check_datasets(datasets)  # the env is recovered from the dataset's metadata
-    model_file = _model_path(run, slug, which)
-    from sb3_tap.common.model_files import UnsafeModelFileError
-
-    try:
-        model = get_algo_class(str(args["algo"])).load(model_file, device=device, allow_pickle=allow_pickle)
-    except UnsafeModelFileError as error:
-        raise ZooError(f"{error}; from the command line: --allow-pickle (only for files you trust)") from error
+    n_envs = min(n_envs, episodes)  # more envs than episodes would step envs whose episodes are never counted
+    model, model_file, label = load_run_model(run, which, device, allow_pickle)
+    name = report_name(label, seed, episodes, n_envs, deterministic, planning or {})
+    report_file = Path(output) if output else run.path / name
+    if report_file.exists() and not overwrite:
+        raise ZooError(
+            f"{report_file} exists (an earlier evaluation's report); expected a new file: pass --overwrite to replace "
+            "it, or --output FILE"
+        )
     if planning:
         try:
             model.set_planning(**planning)
         except ValueError as error:
             raise ZooError(f"--planning: {error}") from error
-    n_envs = min(n_envs, episodes)  # more envs than episodes would step envs whose episodes are never counted
-    vec_env = make_eval_vec_env(datasets, n_envs, config.get("env_wrapper"), seed=seed)
+    info = model.evaluation_info
+    references = info.references if info is not None else _dataset_references(datasets)
+    try:
+        vec_env = make_eval_vec_env(
+            datasets, n_envs, config.get("env_wrapper"), seed=seed, make_env=model.make_eval_env, references=references
+        )
+    except ValueError as error:  # a model file of an earlier version, whose dataset is not here
+        raise ZooError(str(error)) from error
     start = time.perf_counter()
     returns, lengths, latencies = run_episodes(model, vec_env, episodes, deterministic, progress_bar)
     wall = time.perf_counter() - start
@@ -154,6 +239,7 @@ def evaluate(
         "algo": args["algo"],
         "datasets": datasets,
         "model": model_file,
+        "model_label": label,
         "num_timesteps": int(model.num_timesteps),
         "episodes": len(returns),
         "n_envs": n_envs,
@@ -171,19 +257,31 @@ def evaluate(
             "calls": len(latencies),
         },
         "wall_s": round(wall, 3),
+        "normalized_score": None,  # no reference scores in the dataset: returns only
+        "reference_scores": None,
+        "dataset_score": info.dataset_score if info is not None else None,
+        "command": evaluate_command(run.path, label, seed, episodes, n_envs),
     }
-    try:
-        scores = normalize_returns(returns, reference_scores(datasets)).tolist()
+    if references is not None:
+        scores = normalize_returns(returns, references).tolist()
         report["normalized_scores"] = scores
         report["normalized_score"] = _summary(scores)
-    except ValueError:
-        report["normalized_score"] = None  # no reference scores in the dataset: returns only
-    report_file = Path(output) if output else run.path / "evaluation.json"
+        report["reference_scores"] = {"ref_min_score": references[0], "ref_max_score": references[1]}
     report_file.parent.mkdir(parents=True, exist_ok=True)
     report["report_file"] = str(report_file)
-    with open(report_file, "w") as handle:
-        json.dump(report, handle, indent=2)
+    write_json_atomically(report_file, report)
     return report
+
+
+def _dataset_references(datasets: list[str]) -> tuple[float, float] | None:
+    """The datasets' reference scores, for a model file that stores none (saved by an earlier version); None when the
+    datasets are not here or have none."""
+    from sb3_tap.data.scores import reference_scores
+
+    try:
+        return reference_scores(datasets)
+    except ValueError:
+        return None
 
 
 def format_report(report: dict[str, Any]) -> str:
@@ -194,8 +292,14 @@ def format_report(report: dict[str, Any]) -> str:
     lines = [f"{report['algo']} on {'+'.join(report['datasets'])}: {report['model']} (update {report['num_timesteps']})"]
     score = report.get("normalized_score")
     if score is not None:
-        episodes = report["episodes"]
-        lines.append(f"normalized score: {score['mean']:.1f} +- {score['se']:.1f} (s.e., D4RL x100, {episodes} episodes)")
+        episodes, references = report["episodes"], report["reference_scores"]
+        lines.append(
+            f"normalized score: {score['mean']:.1f} +- {score['se']:.1f} (s.e., {episodes} episodes, env seeds "
+            f"{report['seed']}..; 0 = return {references['ref_min_score']:.1f}, the dataset's ref_min_score, 100 = "
+            f"{references['ref_max_score']:.1f}, its ref_max_score)"
+        )
+        if report.get("dataset_score") is not None:
+            lines.append(f"the dataset's own score: {report['dataset_score']:.1f} (mean normalised return of its episodes)")
     ret, length, latency = report["return"], report["length"], report["latency_ms"]
     lines.append(f"return: {ret['mean']:.1f} +- {ret['se']:.1f} (s.e.; std {ret['std']:.1f})")
     lines.append(f"episode length: {length['mean']:.1f} +- {length['se']:.1f}")

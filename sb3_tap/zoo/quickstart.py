@@ -4,7 +4,8 @@
    with a small, fast SAC (:func:`sb3_tap.data.collect.generate_datasets`; episodes capped at 200 steps);
 2. train TAP on the medium dataset with the ``quickstart`` profile of ``zoo_configs/tap.yml`` (the ``cpu`` profile
    shrunk: see that file) through ``sb3-tap train``;
-3. evaluate it with ``sb3-tap evaluate`` and print the normalised score and where the tensorboard logs are.
+3. evaluate it with ``sb3-tap evaluate``'s convention (the final model, env seeds from 0) and print the normalised
+   score, the command that reproduces it, and where the tensorboard logs are.
 
 Everything goes under ``--folder`` (default ``logs/quickstart``): the datasets in ``datasets/`` (a Minari root: set
 ``MINARI_DATASETS_PATH`` to it to reuse them), the run in ``runs/tap/...``. A second call reuses the datasets.
@@ -89,7 +90,7 @@ def quickstart(
     """
     import torch
 
-    from sb3_tap.zoo.evaluate import evaluate, format_report
+    from sb3_tap.zoo.evaluate import DEFAULT_MODEL, DEFAULT_SEED, evaluate, format_report
     from sb3_tap.zoo.train import TrainOptions, train
 
     start = time.perf_counter()
@@ -116,12 +117,14 @@ def quickstart(
     run = train(options)
     trained = time.perf_counter()
 
-    print("[quickstart] 3/3 evaluating the final model")
-    report = evaluate(str(run.path), which="final", seed=seed + 1, threads=threads)
+    print("[quickstart] 3/3 evaluating the final model (the convention for a run's score: final model, env seeds from 0)")
+    report = evaluate(str(run.path), which=DEFAULT_MODEL, seed=DEFAULT_SEED, threads=threads)
     print(format_report(report))
     score = report.get("normalized_score")
     if score is not None:
         print(f"[quickstart] TAP normalised score on {dataset_id(TRAIN_ON)}: {score['mean']:.1f} +- {score['se']:.1f}")
+    # the model file rebuilds its env: the command needs no MINARI_DATASETS_PATH
+    print(f"[quickstart] this figure again (rewrites its report): {report['command']} --overwrite")
     print(f"[quickstart] tensorboard logs: tensorboard --logdir {run.path / 'tensorboard'}")
     print(f"[quickstart] reuse the datasets with: export MINARI_DATASETS_PATH={datasets_root}")
     print(

@@ -10,7 +10,7 @@ A run lives in ``<log_folder>/<algo>/<dataset-slug>_<N>/`` (N: the next free ind
     args.yml                command-line arguments (and the algorithm, datasets, seed actually used)
     command.txt             the command line(s) that ran in this directory
     result.json             summary of the final evaluation, written last: its presence marks a complete run
-    evaluation.json         written by ``sb3-tap evaluate``
+    evaluation_*.json       written by ``sb3-tap evaluate``, one per model / seeds / episodes / envs / planning
     tensorboard/            tensorboard events (unless ``-tb DIR`` put them elsewhere)
 """
 

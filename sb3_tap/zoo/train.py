@@ -34,6 +34,10 @@ from sb3_tap.zoo.errors import ZooError
 from sb3_tap.zoo.registry import canonical_algo, get_algo_class, suggestion
 from sb3_tap.zoo.runs import CHECKPOINT_PREFIX, RunDir, dataset_slug, next_run_dir
 
+#: The training-time evaluations reset their envs with seeds from ``seed + EVAL_SEED_OFFSET`` on: other episodes than
+#: ``sb3-tap evaluate``'s (seeds from 0), so that choosing the best model does not pick the reported episodes.
+EVAL_SEED_OFFSET = 10_000
+
 
 @dataclass
 class TrainOptions:
@@ -57,6 +61,7 @@ class TrainOptions:
     :param verbose: 0 quiet, 1 training tables and evaluation lines
     :param progress_bar: show the progress bar over gradient updates
     :param command: the command line, appended to ``command.txt``
+    :param download: download datasets that are not found locally from Minari's server
     """
 
     algo: str | None = None
@@ -77,30 +82,35 @@ class TrainOptions:
     verbose: int = 1
     progress_bar: bool = True
     command: str | None = None
+    download: bool = False
 
 
-def check_datasets(dataset_ids: list[str]) -> None:
-    """Fail with one line, and the closest local id, when a dataset is not available locally.
+def check_datasets(dataset_ids: list[str], download: bool = False) -> None:
+    """Fail with one line, and the closest local id, when a dataset is not available locally (or download it).
 
     :param dataset_ids: Minari dataset ids
-    :raises ZooError: for the first missing one
+    :param download: download missing ids from Minari's server (its public datasets, e.g. ``mujoco/hopper/medium-v0``)
+    :raises ZooError: for the first missing one, or a failed download
     """
-    from minari.storage.datasets_root_dir import get_dataset_path
-
-    from sb3_tap.data.episodes import local_dataset_ids
+    from sb3_tap.data.episodes import DatasetDownloadError, download_dataset, download_hint, is_local, local_dataset_ids
 
     if not dataset_ids:
         raise ZooError("no dataset given (--dataset ID)")
     for dataset_id in dataset_ids:
-        try:
-            found = (get_dataset_path(dataset_id) / "data").is_dir()
-        except Exception:  # a malformed id is simply not found
-            found = False
-        if not found:
-            local = local_dataset_ids()
-            root = os.environ.get("MINARI_DATASETS_PATH", "~/.minari/datasets")
-            hint = suggestion(dataset_id, local) or (f"; local datasets: {', '.join(local[:8])}" if local else "")
-            raise ZooError(f"unknown dataset {dataset_id!r}{hint} (MINARI_DATASETS_PATH={root})")
+        if is_local(dataset_id):
+            continue
+        if download:
+            print(f"downloading {dataset_id} from Minari's server ...", file=sys.stderr)
+            try:
+                download_dataset(dataset_id)
+            except DatasetDownloadError as error:
+                raise ZooError(str(error)) from error
+            continue
+        local = local_dataset_ids()
+        root = os.environ.get("MINARI_DATASETS_PATH", "~/.minari/datasets")
+        hint = suggestion(dataset_id, local) or (f"; local datasets: {', '.join(local[:8])}" if local else "")
+        how = download_hint(dataset_id).replace("download=True (Python), --download (sb3-tap train)", "--download")
+        raise ZooError(f"unknown dataset {dataset_id!r}{hint} (MINARI_DATASETS_PATH={root}); {how}")
 
 
 def learn_remaining(plan: Any, model: Any, callbacks: Any, options: Any, resuming: bool) -> tuple[float, int]:
@@ -191,7 +201,7 @@ def _plan_new(options: TrainOptions) -> _Plan:
         raise ZooError("--algo is required (unless --resume RUN_DIR)")
     algo = canonical_algo(options.algo)
     datasets = list(options.datasets)
-    check_datasets(datasets)
+    check_datasets(datasets, options.download)
     hyperparams, sources = resolve_hyperparams(algo, datasets, options.profile, _overrides(options), options.config_dir)
     seed = options.seed if options.seed is not None else secrets.randbelow(2**31 - 1)
     path = Path(options.run_dir) if options.run_dir else next_run_dir(options.log_folder, algo, dataset_slug(datasets))
@@ -238,7 +248,7 @@ def plan_run(options: TrainOptions) -> _Plan:
     else:
         plan = _plan_new(options)
     if not plan.complete:
-        check_datasets(plan.datasets)
+        check_datasets(plan.datasets, options.download)
         check_hyperparams(get_algo_class(plan.algo), plan.hyperparams, plan.sources)
     return plan
 
@@ -299,7 +309,7 @@ def _callbacks(plan: _Plan, model: Any, options: TrainOptions) -> tuple[list[Any
     if hp["eval_episodes"] and hp["eval_episodes"] > 0:
         # More envs than episodes would only step envs whose episodes are never counted.
         n_envs = min(int(hp["n_envs"]), int(hp["eval_episodes"]))
-        eval_env = make_eval_vec_env(plan.datasets, n_envs, hp["env_wrapper"], seed=plan.seed + 10_000)
+        eval_env = make_eval_vec_env(plan.datasets, n_envs, hp["env_wrapper"], seed=plan.seed + EVAL_SEED_OFFSET)
         evaluation = NormalizedScoreEvalCallback(
             eval_env,
             dataset_ids=plan.datasets,
@@ -391,6 +401,12 @@ def train(options: TrainOptions) -> RunDir:
     if options.verbose:
         final = result.get("final", {})
         score = final.get("normalized_score")
-        summary = f"normalized score {score:.1f} +- {final['normalized_score_se']:.1f}" if score is not None else "done"
+        summary = (
+            f"last training-time evaluation {score:.1f} +- {final['normalized_score_se']:.1f} (a learning-curve point, "
+            f"env seeds from {EVAL_SEED_OFFSET + plan.seed})"
+            if score is not None
+            else "done"
+        )
         print(f"{plan.algo} on {'+'.join(plan.datasets)}: {summary}; model {run.final_model(slug)}")
+        print(f"the run's score (final model, env seeds from 0): sb3-tap evaluate --path {shlex.quote(str(run.path))}")
     return run

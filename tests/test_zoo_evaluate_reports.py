@@ -1,0 +1,53 @@
+"""``sb3-tap evaluate``'s convention: the final model on env seeds from 0, one report per evaluation, a printed command
+that gives the same figure again, and no report replaced unless asked."""
+
+from __future__ import annotations
+
+import json
+import shlex
+from pathlib import Path
+
+import pytest
+
+from sb3_tap.zoo.__main__ import main
+
+
+@pytest.fixture
+def bc_run(tiny_dataset_id: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> Path:
+    argv = ["train", "--algo", "bc", "--dataset", tiny_dataset_id, "--log-folder", str(tmp_path), "--seed", "0",
+            "-n", "3", "--no-progress", "-params", "eval_episodes:1", "checkpoint_freq:0", "log_interval:0",
+            "policy_kwargs:dict(net_arch=[8])", "batch_size:16"]  # fmt: skip
+    assert main(argv) == 0
+    (run,) = (tmp_path / "bc").iterdir()
+    out = capsys.readouterr().out
+    assert "last training-time evaluation" in out and "env seeds from 10000" in out  # labelled as a learning-curve point
+    assert f"the run's score (final model, env seeds from 0): sb3-tap evaluate --path {run}" in out
+    return run
+
+
+def evaluate(run: Path, *extra: str) -> int:
+    return main(["evaluate", "--path", str(run), "--episodes", "2", "--n-envs", "1", "--no-progress", *extra])
+
+
+def test_each_evaluation_writes_its_own_report_and_keeps_the_others(bc_run: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert evaluate(bc_run) == 0 and evaluate(bc_run, "--seed", "1") == 0 and evaluate(bc_run, "--model", "best") == 0
+    names = sorted(path.name for path in bc_run.glob("evaluation_*.json"))
+    assert names == ["evaluation_best_seed0_2ep_1envs.json", "evaluation_final_seed0_2ep_1envs.json",
+                     "evaluation_final_seed1_2ep_1envs.json"]  # fmt: skip
+    first = bc_run / "evaluation_final_seed0_2ep_1envs.json"
+    before = first.read_text()
+    capsys.readouterr()
+    assert evaluate(bc_run) == 2  # the same evaluation again: refused before any episode
+    assert f"{first} exists" in capsys.readouterr().err and first.read_text() == before
+    assert evaluate(bc_run, "--overwrite") == 0
+
+
+def test_printed_command_reproduces_the_figure(bc_run: Path) -> None:
+    assert evaluate(bc_run, "--seed", "3") == 0
+    report_file = bc_run / "evaluation_final_seed3_2ep_1envs.json"
+    report = json.loads(report_file.read_text())
+    command = shlex.split(report["command"])
+    assert command[:2] == ["sb3-tap", "evaluate"] and "--seed" in command
+    assert main([*command[1:], "--no-progress", "--overwrite"]) == 0
+    again = json.loads(report_file.read_text())
+    assert again["returns"] == report["returns"] and again["normalized_score"] == report["normalized_score"]
