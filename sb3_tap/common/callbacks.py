@@ -1,4 +1,5 @@
-"""Callbacks for offline training: evaluation with D4RL normalised scores and resumable checkpoints.
+"""Callbacks for offline training: evaluation with D4RL normalised scores, resumable checkpoints, and videos of
+evaluation episodes in tensorboard.
 
 Both count in gradient updates (``model.num_timesteps``) rather than in callback calls, so that a run resumed from a
 checkpoint (``learn(..., reset_num_timesteps=False)``) evaluates and saves at the same updates as an uninterrupted one.
@@ -9,17 +10,25 @@ from __future__ import annotations
 import glob
 import os
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
+from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
 from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.logger import TensorBoardOutputFormat, Video
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_tap.common.files import atomic_path
+from sb3_tap.common.video import (
+    frames_to_video_tensor,
+    gif_summary,
+    make_rendering_env,
+    record_episode,
+    torch_encodes_videos,
+)
 from sb3_tap.data.scores import normalize_returns, reference_scores
 
 
@@ -245,3 +254,75 @@ class ResumableCheckpointCallback(CheckpointCallback):
                 for _, old in list_checkpoints(self.save_path, self.name_prefix)[: -self.keep_last]:
                     os.remove(old)
         return True
+
+
+#: The tensorboard tag of :class:`VideoRecorderCallback`'s videos.
+VIDEO_TAG = "eval/video"
+
+
+class VideoRecorderCallback(BaseCallback):
+    """Log a video of one evaluation episode to tensorboard (SB3's ``Video``, tag ``eval/video``) every ``video_freq``
+    gradient updates and at the end of training.
+
+    The episode runs in an env rendering ``rgb_array`` frames headless (MuJoCo through ``MUJOCO_GL=egl`` unless set):
+    by default the model's own evaluation env (``model.make_eval_env(render_mode="rgb_array")``, no dataset needed,
+    from the body-tracking camera where the env has one).
+    Only the tensorboard output shows videos; the other outputs leave them out. The video goes through SB3's ``Video``
+    logger type where torch can encode it (moviepy < 2); with moviepy 2, whose ``moviepy.editor`` torch's
+    ``add_video`` needs, the same GIF summary is encoded with imageio and written to SB3's tensorboard writer.
+
+    :param video_freq: record when ``num_timesteps`` is a multiple of this (0: at the end of training only)
+    :param make_env: makes the rendering env instead of the model's evaluation env
+    :param seed: seed of the episode's reset (the same episode start every time, so videos compare)
+    :param deterministic: deterministic actions
+    :param fps: frames per second of the video
+    :param verbose: 1 prints each recording
+    """
+
+    def __init__(
+        self,
+        video_freq: int,
+        make_env: Callable[[], gym.Env] | None = None,
+        seed: int = 0,
+        deterministic: bool = True,
+        fps: int = 30,
+        verbose: int = 0,
+    ) -> None:
+        super().__init__(verbose)
+        if video_freq < 0 or fps < 1:
+            raise ValueError(f"expected video_freq >= 0 and fps >= 1, got video_freq={video_freq} and fps={fps}")
+        self.video_freq, self.make_env, self.seed = video_freq, make_env, seed
+        self.deterministic, self.fps = deterministic, fps
+        self.recorded_at: list[int] = []
+
+    def _on_step(self) -> bool:
+        if self.video_freq > 0 and self.num_timesteps % self.video_freq == 0:
+            self.record()
+        return True
+
+    def _on_training_end(self) -> None:
+        if not self.recorded_at or self.recorded_at[-1] != self.num_timesteps:
+            self.record()
+
+    def record(self) -> None:
+        """Run the episode now and log its video at the current update."""
+        env = self.make_env() if self.make_env is not None else make_rendering_env(self.model.make_eval_env)
+        try:
+            episode = record_episode(self.model, env, seed=self.seed, deterministic=self.deterministic)
+        finally:
+            env.close()
+        if torch_encodes_videos():
+            video = Video(frames_to_video_tensor(episode.frames), fps=self.fps)
+            self.logger.record(VIDEO_TAG, video, exclude=("stdout", "log", "json", "csv"))
+            self.logger.dump(self.num_timesteps)
+        else:  # moviepy 2 (no moviepy.editor): the same GIF summary, encoded with imageio, to SB3's tensorboard writer
+            for output in self.logger.output_formats:
+                if isinstance(output, TensorBoardOutputFormat):
+                    output.writer._get_file_writer().add_summary(
+                        gif_summary(VIDEO_TAG, episode.frames, self.fps), self.num_timesteps
+                    )
+                    output.writer.flush()
+        self.recorded_at.append(self.num_timesteps)
+        if self.verbose >= 1:
+            print(f"Recorded a video of {len(episode.rewards)} steps (return {episode.episode_return:.1f}) at update "
+                  f"{self.num_timesteps}")  # fmt: skip

@@ -1,4 +1,5 @@
-"""The ``sb3-tap`` command line (also ``python -m sb3_tap.zoo``): train, evaluate, sweep, optimize, plot, collect, quickstart.
+"""The ``sb3-tap`` command line (also ``python -m sb3_tap.zoo``): train, evaluate, record, sweep, optimize, plot, collect,
+quickstart.
 
 Bad input (unknown algorithm / dataset / profile, a YAML key the algorithm does not take, a ``-params`` value that does
 not parse, a directory that is not a run, ...) prints one ``sb3-tap: error: ...`` line on stderr and exits with code 2.
@@ -13,14 +14,15 @@ from collections.abc import Sequence
 
 from sb3_tap.zoo.errors import ZooError
 
-EPILOG = """examples:
-  sb3-tap train --algo tap --dataset sb3tap/hopper/medium-v0 --profile cpu --seed 0
-  sb3-tap train --algo iql --dataset sb3tap/hopper/medium-v0 sb3tap/hopper/expert-v0 -params expectile:0.8
-  sb3-tap train --resume logs/tap/sb3tap-hopper-medium-v0_1
-  sb3-tap evaluate --path logs/tap/sb3tap-hopper-medium-v0_1 --episodes 10 --n-envs 10
+EPILOG = """examples (Minari's public datasets; --download fetches a missing one once):
+  sb3-tap train --algo tap --dataset mujoco/hopper/medium-v0 --download --profile cpu --seed 0
+  sb3-tap train --algo iql --dataset mujoco/hopper/medium-v0 mujoco/hopper/expert-v0 -params expectile:0.8
+  sb3-tap train --resume logs/tap/mujoco-hopper-medium-v0_1
+  sb3-tap evaluate --path logs/tap/mujoco-hopper-medium-v0_1 --episodes 10 --n-envs 10
+  sb3-tap record --path logs/tap/mujoco-hopper-medium-v0_1 --plan
   sb3-tap sweep zoo_configs/sweeps/cpu_hopper_halfcheetah.yml --jobs 2
   sb3-tap sweep zoo_configs/sweeps/cpu_hopper_halfcheetah.yml --backend ray --address auto
-  sb3-tap optimize --algo bc --dataset sb3tap/hopper/medium-replay-v0 --profile cpu -n 20000 --n-trials 20
+  sb3-tap optimize --algo bc --dataset mujoco/hopper/medium-v0 --profile cpu -n 20000 --n-trials 20
   sb3-tap plot --sweep zoo_configs/sweeps/cpu_hopper_halfcheetah.yml
   sb3-tap quickstart
 """
@@ -45,6 +47,11 @@ def _add_train(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("-tb", "--tensorboard-log", help="tensorboard root: DIR/<algo>/<run> (default: RUN_DIR/tensorboard)")
     parser.add_argument("--eval-freq", type=int, help="evaluate every N gradient updates (0: at the end only)")
     parser.add_argument("--eval-episodes", type=int, help="episodes per evaluation (0: no evaluation)")
+    parser.add_argument(
+        "--video-freq", type=int, metavar="N",
+        help="log a video of one evaluation episode to tensorboard every N updates and at the end (0: at the end only; "
+        "rendered headless, MUJOCO_GL=egl unless set)",
+    )  # fmt: skip
     parser.add_argument("-n", "--n-timesteps", type=int, help="gradient updates (overrides the YAML n_timesteps)")
     parser.add_argument(
         "-params", "--hyperparams", nargs="+", action="extend", default=[], metavar="KEY:VALUE",
@@ -84,6 +91,7 @@ def _run_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
         progress_bar=not args.no_progress,
         command=shlex.join(["sb3-tap", *argv]),
         download=args.download,
+        video_freq=args.video_freq,
     )
     train(options)
     return 0
@@ -331,6 +339,56 @@ def _run_collect(args: argparse.Namespace, argv: Sequence[str]) -> int:
     return 0
 
 
+def _add_record(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "record",
+        help="an mp4 of a run's model acting (headless), optionally with the plans' predicted return",
+        description="Render episodes of a run's final model (env seeds from --seed) into one mp4, headless "
+        "(MUJOCO_GL=egl unless set); --plan draws a TAP model's predicted return beside the frames against the "
+        "return the episode then collected.",
+    )
+    parser.add_argument("--path", required=True, metavar="RUN_DIR", help="run directory")
+    parser.add_argument("--episodes", type=int, default=1)
+    parser.add_argument("--output", metavar="FILE.mp4", help="default: RUN_DIR/video_<model>_seed<S>_<N>ep[_plan].mp4")
+    parser.add_argument("--plan", action="store_true", help="draw the plans' predicted return beside the frames (TAP)")
+    parser.add_argument("--model", choices=("final", "best", "auto"), default="final")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the first episode's reset")
+    parser.add_argument("--width", type=int, default=480)
+    parser.add_argument("--height", type=int, default=480)
+    parser.add_argument("--fps", type=int, default=30)
+    parser.add_argument(
+        "--camera", default="auto",
+        help="MuJoCo camera name (auto: the body-tracking camera 'track' where the env has one, else its default view)",
+    )  # fmt: skip
+    parser.add_argument("--device", default="auto")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (0: torch's default)")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing video (default: refuse)")
+    parser.set_defaults(handler=_run_record)
+
+
+def _run_record(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    from sb3_tap.zoo.record import record
+
+    written = record(
+        args.path,
+        episodes=args.episodes,
+        output=args.output,
+        plan=args.plan,
+        which=args.model,
+        seed=args.seed,
+        width=args.width,
+        height=args.height,
+        fps=args.fps,
+        camera=args.camera,
+        device=args.device,
+        threads=args.threads,
+        overwrite=args.overwrite,
+    )
+    lengths = ", ".join(f"{e['length']} steps (return {e['return']:.1f})" for e in written["episodes"])
+    print(f"wrote {written['video']}: {written['frames']} frames of {written['size'][0]} x {written['size'][1]}; {lengths}")
+    return 0
+
+
 def _add_quickstart(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "quickstart",
@@ -360,7 +418,7 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (_add_train, _add_evaluate, _add_sweep, _add_optimize, _add_plot, _add_collect, _add_quickstart):
+    for add in (_add_train, _add_evaluate, _add_record, _add_sweep, _add_optimize, _add_plot, _add_collect, _add_quickstart):
         add(subparsers)
     return parser
 

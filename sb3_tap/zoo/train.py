@@ -62,6 +62,8 @@ class TrainOptions:
     :param progress_bar: show the progress bar over gradient updates
     :param command: the command line, appended to ``command.txt``
     :param download: download datasets that are not found locally from Minari's server
+    :param video_freq: log a video of one evaluation episode to tensorboard every this many updates and at the end
+        (0: at the end only; None: no video)
     """
 
     algo: str | None = None
@@ -83,6 +85,7 @@ class TrainOptions:
     progress_bar: bool = True
     command: str | None = None
     download: bool = False
+    video_freq: int | None = None
 
 
 def check_datasets(dataset_ids: list[str], download: bool = False) -> None:
@@ -324,6 +327,13 @@ def _callbacks(plan: _Plan, model: Any, options: TrainOptions) -> tuple[list[Any
         callbacks.append(evaluation)
     # After the evaluation: a run killed while evaluating update k resumes from the checkpoint before k and
     # evaluates k again (a checkpoint at k taken first would resume past the lost evaluation).
+    if options.video_freq is not None:
+        from sb3_tap.common.callbacks import VideoRecorderCallback
+
+        try:
+            callbacks.append(VideoRecorderCallback(options.video_freq, verbose=options.verbose))
+        except ValueError as error:
+            raise ZooError(f"--video-freq: {error}") from error
     if hp["checkpoint_freq"] and hp["checkpoint_freq"] > 0:
         callbacks.append(ResumableCheckpointCallback(hp["checkpoint_freq"], str(plan.run.path), CHECKPOINT_PREFIX))
     return callbacks, evaluation
