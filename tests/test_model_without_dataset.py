@@ -80,7 +80,9 @@ def test_zoo_evaluates_a_run_without_its_dataset(
 ) -> None:
     argv = ["train", "--algo", "bc", "--dataset", tiny_dataset_id, "--log-folder", str(tmp_path), "--seed", "0",
             "-n", "3", "--no-progress", "--verbose", "0", "-params", "eval_episodes:1", "checkpoint_freq:0",
-            "policy_kwargs:dict(net_arch=[8])", "batch_size:16"]  # fmt: skip
+            "policy_kwargs:dict(net_arch=[8])", "batch_size:16",
+            # a wrapper that takes the run's datasets for their reference scores gets the model's instead
+            "env_wrapper:sb3_tap.wrappers.NormalizedScoreWrapper"]  # fmt: skip
     assert main(argv) == 0
     (run,) = (tmp_path / "bc").iterdir()
     hide_datasets()

@@ -51,3 +51,30 @@ def test_printed_command_reproduces_the_figure(bc_run: Path) -> None:
     assert main([*command[1:], "--no-progress", "--overwrite"]) == 0
     again = json.loads(report_file.read_text())
     assert again["returns"] == report["returns"] and again["normalized_score"] == report["normalized_score"]
+
+
+def test_quickstart_prints_the_command_that_gives_its_score_again(
+    tiny_dataset_id: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import os
+    import shutil
+
+    from minari.storage.datasets_root_dir import get_dataset_path
+
+    from sb3_tap.zoo import quickstart
+
+    # the quick start on the tiny dataset (its own collection step is the slow part, and tested in test_collect.py)
+    monkeypatch.setattr(quickstart, "dataset_id", lambda name: tiny_dataset_id)
+    monkeypatch.setattr(quickstart, "collect", lambda seed, work_dir=None: None)
+    shutil.copytree(get_dataset_path(tiny_dataset_id), tmp_path / "datasets" / tiny_dataset_id)
+    monkeypatch.setenv("MINARI_DATASETS_PATH", os.environ["MINARI_DATASETS_PATH"])  # quickstart sets it; restored after
+    params = ["n_timesteps:4", "eval_episodes:2", "n_envs:2", "beam_width:2", "horizon:3", "checkpoint_freq:0"]
+    report = quickstart.quickstart(tmp_path, params=params)
+    out = capsys.readouterr().out
+    assert f"TAP normalised score on {tiny_dataset_id}: {report['normalized_score']['mean']:.1f}" in out
+    (line,) = [line for line in out.splitlines() if "this figure again" in line]
+    command = shlex.split(line.split(": ", 1)[1])
+    assert command[:2] == ["sb3-tap", "evaluate"] and command[-1] == "--overwrite"
+    assert main([*command[1:], "--no-progress"]) == 0
+    again = json.loads(Path(report["report_file"]).read_text())
+    assert again["returns"] == report["returns"] and again["seed"] == 0 and again["model_label"] == "final"

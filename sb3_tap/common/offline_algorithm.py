@@ -132,8 +132,6 @@ class OfflineAlgorithm(BaseAlgorithm):
     :param policy: policy class or alias from ``policy_aliases`` (e.g. ``"MlpPolicy"``)
     :param dataset: Minari dataset id, list of ids (concatenated, e.g. medium + expert), or a loaded ``MinariDataset``;
         may be None only when loading a saved model
-    :param download: download dataset ids that are not found locally from Minari's server (``minari.download_dataset``;
-        Minari's public datasets such as ``mujoco/hopper/medium-v0``)
     :param env: optional env, VecEnv or env id used for evaluation; its spaces must match the dataset's
     :param learning_rate: learning rate (constant or schedule of the remaining progress)
     :param batch_size: minibatch size of one gradient update
@@ -144,6 +142,8 @@ class OfflineAlgorithm(BaseAlgorithm):
     :param verbose: 0 silent, 1 info, 2 debug
     :param device: "auto", "cpu" or "cuda"
     :param seed: seed for networks, minibatch sampling and planning
+    :param download: download dataset ids that are not found locally from Minari's server (``minari.download_dataset``;
+        Minari's public datasets such as ``mujoco/hopper/medium-v0``); offline, a ``DatasetDownloadError`` names the id
     :param _init_setup_model: build the networks now (False when loading)
     """
 
@@ -269,14 +269,19 @@ class OfflineAlgorithm(BaseAlgorithm):
                 f"this {type(self).__name__} knows no dataset to recover an evaluation env from (no dataset was given and "
                 "its file stores no evaluation env spec); pass an env explicitly"
             )
+        why = (
+            "its dataset's env spec could not be stored as JSON"
+            if info is not None
+            else "its file was saved by an earlier version of sb3_tap"
+        )
         try:
             return recover_eval_env(self.dataset_ids, **make_kwargs)
         except ValueError as error:
             raise ValueError(
-                f"this {type(self).__name__} stores no evaluation env spec (its file was saved by an earlier version of "
-                f"sb3_tap), so its env is recovered from its dataset {self.dataset_ids}, which is not available: "
-                f"{error} Make the dataset available, pass an env explicitly, or save the model again with its "
-                f"dataset attached ({type(self).__name__}.load(path, dataset=...).save(path)) to store the spec"
+                f"this {type(self).__name__} stores no evaluation env spec ({why}), so its env is recovered from its "
+                f"dataset {self.dataset_ids}, which is not available: {error} Make the dataset available, pass an env "
+                f"explicitly, or save the model again with its dataset attached "
+                f"({type(self).__name__}.load(path, dataset=...).save(path)) to store the spec"
             ) from error
 
     def normalized_score(self, returns: float | Sequence[float] | np.ndarray) -> np.ndarray:

@@ -63,19 +63,20 @@ def _unknown_dataset_error(dataset_id: str, reason: str) -> ValueError:
     )
 
 
-def download_hint(dataset_id: str) -> str:
+def download_hint(dataset_id: str, ask: str = "download=True (Python), --download (sb3-tap train)") -> str:
     """How to get ``dataset_id``: the download options for Minari's public datasets, ``sb3-tap collect`` for the
-    project's own ``sb3tap/*`` ones (which are not on Minari's server)."""
+    project's own ``sb3tap/*`` ones (which are not on Minari's server).
+
+    :param dataset_id: the missing dataset
+    :param ask: how the caller's user asks for a download
+    """
     if dataset_id.startswith(f"{LOCAL_NAMESPACE}/"):
         return (
             f"generate it: the {LOCAL_NAMESPACE}/* datasets are not on Minari's server, they are made with "
             "`sb3-tap collect` (the commands are in the README, section Datasets); Minari's public datasets such as "
-            "mujoco/hopper/medium-v0 download with download=True"
+            f"mujoco/hopper/medium-v0 download with {ask}"
         )
-    return (
-        f"download it from Minari's server: dataset=... with download=True (Python), --download (sb3-tap train), or "
-        f"`minari download {dataset_id}`"
-    )
+    return f"download it from Minari's server: {ask}, or `minari download {dataset_id}`"
 
 
 def _load_one(dataset_id: str, download: bool = False) -> MinariDataset:

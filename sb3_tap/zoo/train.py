@@ -112,8 +112,9 @@ def check_datasets(dataset_ids: list[str], download: bool = False) -> None:
         local = local_dataset_ids()
         root = os.environ.get("MINARI_DATASETS_PATH", "~/.minari/datasets")
         hint = suggestion(dataset_id, local) or (f"; local datasets: {', '.join(local[:8])}" if local else "")
-        how = download_hint(dataset_id).replace("download=True (Python), --download (sb3-tap train)", "--download")
-        raise ZooError(f"unknown dataset {dataset_id!r}{hint} (MINARI_DATASETS_PATH={root}); {how}")
+        raise ZooError(
+            f"unknown dataset {dataset_id!r}{hint} (MINARI_DATASETS_PATH={root}); {download_hint(dataset_id, '--download')}"
+        )
 
 
 def learn_remaining(plan: Any, model: Any, callbacks: Any, options: Any, resuming: bool) -> tuple[float, int]:
