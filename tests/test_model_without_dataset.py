@@ -93,3 +93,29 @@ def test_zoo_evaluates_a_run_without_its_dataset(
     assert report["episodes"] == 2 and report["normalized_score"] is not None and report["dataset_score"] is not None
     assert f"the dataset's own score: {report['dataset_score']:.1f}" in out
     assert "the dataset's ref_min_score" in out
+
+
+def test_the_datasets_own_evaluation_env_is_kept(
+    make_episodes: Callable[..., list], hide_datasets: Callable[[], None], tmp_path: Path
+) -> None:
+    import dataclasses
+
+    import gymnasium as gym
+    import minari
+    from minari.data_collector import EpisodeBuffer
+
+    from sb3_tap.baselines import BC
+
+    episodes = make_episodes(n_episodes=2, min_length=5, max_length=6)
+    fields = ("observations", "actions", "rewards", "terminations", "truncations")
+    buffers = [EpisodeBuffer(id=i, **{name: list(episode[name]) for name in fields}) for i, episode in enumerate(episodes)]
+    eval_spec = dataclasses.replace(gym.spec("InvertedPendulum-v5"), max_episode_steps=77)  # not the collection env's
+    dataset_id = "test/invertedpendulum/own-eval-env-v0"
+    minari.create_dataset_from_buffers(
+        dataset_id, buffers, env="InvertedPendulum-v5", eval_env=eval_spec, algorithm_name="scripted", author="test",
+        author_email="test@example.org", code_permalink="https://example.org", description="an eval env of its own",
+    )  # fmt: skip
+    BC("MlpPolicy", dataset=dataset_id, **tiny_settings(BC)).save(tmp_path / "bc.zip")
+    hide_datasets()
+    env = BC.load(tmp_path / "bc.zip").make_eval_env()
+    assert env.spec is not None and env.spec.max_episode_steps == 77  # what Minari's recover_environment(eval_env=True) makes
