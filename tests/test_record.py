@@ -119,3 +119,16 @@ def test_auto_camera_tracks_the_body_where_the_env_has_a_tracking_camera() -> No
     assert hopper.unwrapped.camera_name == "track" and hopper.unwrapped.width == 32
     assert pendulum.unwrapped.camera_name is None and pendulum.unwrapped.render_mode == "rgb_array"
     assert fixed.unwrapped.camera_name is None
+
+
+def test_train_video_freq_logs_videos_to_the_runs_tensorboard(can_render: None, tiny_dataset_id: str, tmp_path: Path) -> None:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    argv = ["train", "--algo", "bc", "--dataset", tiny_dataset_id, "--log-folder", str(tmp_path), "--seed", "0", "-n", "4",
+            "--video-freq", "2", "--no-progress", "--verbose", "0", "-params", "eval_episodes:0", "checkpoint_freq:0",
+            "policy_kwargs:dict(net_arch=[8])", "batch_size:16"]  # fmt: skip
+    assert main(argv) == 0
+    (events,) = (tmp_path / "bc").rglob("events.out.tfevents.*")
+    accumulator = EventAccumulator(str(events), size_guidance={"images": 0})
+    accumulator.Reload()
+    assert [image.step for image in accumulator.Images("eval/video")] == [2, 4]
