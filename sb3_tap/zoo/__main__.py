@@ -16,7 +16,7 @@ from sb3_tap.zoo.errors import ZooError
 
 EPILOG = """examples (Minari's public datasets; --download fetches a missing one once):
   sb3-tap train --algo tap --dataset mujoco/hopper/medium-v0 --download --profile cpu --seed 0
-  sb3-tap train --algo iql --dataset mujoco/hopper/medium-v0 mujoco/hopper/expert-v0 -params expectile:0.8
+  sb3-tap train --algo iql --dataset mujoco/hopper/medium-v0 mujoco/hopper/expert-v0 --download -params expectile:0.8
   sb3-tap train --resume logs/tap/mujoco-hopper-medium-v0_1
   sb3-tap evaluate --path logs/tap/mujoco-hopper-medium-v0_1 --episodes 10 --n-envs 10
   sb3-tap record --path logs/tap/mujoco-hopper-medium-v0_1 --plan
