@@ -132,3 +132,23 @@ def test_train_video_freq_logs_videos_to_the_runs_tensorboard(can_render: None, 
     accumulator = EventAccumulator(str(events), size_guidance={"images": 0})
     accumulator.Reload()
     assert [image.step for image in accumulator.Images("eval/video")] == [2, 4]
+
+
+def test_a_failed_recording_leaves_no_file(
+    tiny_dataset_id: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import sb3_tap.common.video as video
+
+    run = tiny_run(tiny_dataset_id, tmp_path, "bc")
+    calls = []
+
+    def fails_on_the_third_frame(env: gym.Env) -> np.ndarray:
+        calls.append(1)
+        if len(calls) == 3:
+            raise RenderError("could not render a frame with MUJOCO_GL=egl (...); expected a headless OpenGL backend")
+        return np.zeros((16, 16, 3), dtype=np.uint8)
+
+    monkeypatch.setattr(video, "render_frame", fails_on_the_third_frame)
+    assert main(["record", "--path", str(run), "--width", "16", "--height", "16"]) == 2
+    assert "expected a headless OpenGL backend" in capsys.readouterr().err
+    assert not [path for path in run.iterdir() if path.name.startswith("video_")]  # neither the video nor a partial file

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import os
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -163,9 +163,9 @@ def realised_returns(episode: RecordedEpisode, discount: float, termination_pena
     return realised
 
 
-def plan_panel(episode: RecordedEpisode, realised: np.ndarray, height: int, width: int) -> list[np.ndarray]:
+def plan_panel(episode: RecordedEpisode, realised: np.ndarray, height: int, width: int) -> Iterator[np.ndarray]:
     """Frames of ``episode`` with a panel beside each: the plans' predicted return against the realised one, and a
-    cursor at the frame's step (the curves are drawn once, the cursor per frame).
+    cursor at the frame's step (the curves are drawn once, the cursor per frame; yielded one at a time).
 
     :param episode: an episode with ``predicted_returns``
     :param realised: :func:`realised_returns` of it
@@ -178,6 +178,18 @@ def plan_panel(episode: RecordedEpisode, realised: np.ndarray, height: int, widt
             f"expected a predicted return per step ({len(episode.rewards)}), got {len(episode.predicted_returns)}: "
             "only planners (TAP) predict returns"
         )
+    background, x_pixels, rows = _draw_panel(episode, realised, height, width)
+    for index, frame in enumerate(episode.frames):
+        panel = background.copy()
+        column = int(np.clip(x_pixels[min(index, len(x_pixels) - 1)], 0, panel.shape[1] - 1))
+        panel[rows, max(column - 1, 0) : column + 1] = (200, 30, 30)
+        yield np.concatenate([frame, _fit(panel, frame.shape[0])], axis=1)
+
+
+def _draw_panel(
+    episode: RecordedEpisode, realised: np.ndarray, height: int, width: int
+) -> tuple[np.ndarray, np.ndarray, slice]:
+    """The panel's curves as an RGB image, the pixel column of every step, and the rows of the plot area."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -202,13 +214,7 @@ def plan_panel(episode: RecordedEpisode, realised: np.ndarray, height: int, widt
     (_, bottom), (_, top) = axis.transAxes.transform([(0, 0), (1, 1)])
     rows = slice(int(background.shape[0] - top), int(background.shape[0] - bottom))
     plt.close(figure)
-    panels = []
-    for index, frame in enumerate(episode.frames):
-        panel = background.copy()
-        column = int(np.clip(x_pixels[min(index, len(x_pixels) - 1)], 0, panel.shape[1] - 1))
-        panel[rows, column] = (200, 30, 30)
-        panels.append(np.concatenate([frame, _fit(panel, frame.shape[0])], axis=1))
-    return panels
+    return background, x_pixels, rows
 
 
 def _fit(image: np.ndarray, height: int) -> np.ndarray:
@@ -219,28 +225,34 @@ def _fit(image: np.ndarray, height: int) -> np.ndarray:
     return np.concatenate([image, pad], axis=0)
 
 
-def write_mp4(path: str | Path, frames: list[np.ndarray], fps: int = 30) -> None:
-    """Write ``frames`` as an H.264 mp4 (imageio's ffmpeg plugin), through a temporary file: an error leaves no file.
+def write_mp4(path: str | Path, frames: Iterable[np.ndarray], fps: int = 30) -> tuple[int, tuple[int, ...]]:
+    """Write ``frames`` (any iterable: they are encoded as they come) as an H.264 mp4 with imageio's ffmpeg plugin,
+    through a temporary file: an error (also one raised while the frames are made) leaves no file.
 
     :param path: the destination (``.mp4``)
     :param frames: ``(H, W, 3)`` uint8 frames of one size
     :param fps: frames per second
+    :return: the number of frames and their shape
     :raises ValueError: for no frames, or frames of different sizes
     """
-    if not frames:
-        raise ValueError("expected at least one frame, got none")
-    shapes = {frame.shape for frame in frames}
-    if len(shapes) != 1:
-        raise ValueError(f"expected frames of one size, got {sorted(shapes)}")
     try:
         import imageio.v2 as imageio
     except ImportError as error:
         raise ImportError("writing videos needs imageio with ffmpeg: pip install 'sb3_tap[video]'") from error
+    count, shape = 0, None
     with atomic_path(path) as temporary:
         # macro_block_size=1: keep the frames' size (ffmpeg would otherwise round it up to a multiple of 16)
         with imageio.get_writer(temporary, format="FFMPEG", fps=fps, macro_block_size=1) as writer:  # type: ignore[call-overload]
             for frame in frames:
+                if shape is None:
+                    shape = frame.shape
+                elif frame.shape != shape:
+                    raise ValueError(f"expected frames of one size, {shape}, got one of {frame.shape} (frame {count})")
                 writer.append_data(frame)
+                count += 1
+        if shape is None:
+            raise ValueError("expected at least one frame, got none")
+    return count, shape
 
 
 def frames_to_video_tensor(frames: list[np.ndarray]) -> Any:

@@ -9,6 +9,7 @@ only with ``--overwrite``.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -78,24 +79,27 @@ def record(
         raise ZooError(f"--output must be an .mp4 file, got {video}")
     if video.exists() and not overwrite:
         raise ZooError(f"{video} exists; expected a new file: pass --overwrite to replace it, or --output FILE.mp4")
-    frames: list[np.ndarray] = []
     summary: list[dict[str, float]] = []
     try:
         env = make_rendering_env(model.make_eval_env, camera, width=width, height=height)
     except (ValueError, TypeError) as error:  # an old model file without its dataset; an env without these kwargs
         raise ZooError(f"cannot make a rendering env: {error}") from error
-    try:
+
+    def frames() -> Iterator[np.ndarray]:
+        # one episode's frames in memory at a time: the panel needs the whole episode (what it collected later on)
         for index in range(episodes):
             episode = record_episode(model, env, seed=seed + index)
+            summary.append({"return": episode.episode_return, "length": len(episode.rewards)})
             if plan:
                 realised = realised_returns(episode, float(model.discount), getattr(model, "termination_penalty", None))
-                frames += plan_panel(episode, realised, height=height, width=width)
+                yield from plan_panel(episode, realised, height=height, width=width)
             else:
-                frames += episode.frames
-            summary.append({"return": episode.episode_return, "length": len(episode.rewards)})
+                yield from episode.frames
+
+    try:
+        count, shape = write_mp4(video, frames(), fps=fps)
     except RenderError as error:
         raise ZooError(str(error)) from error
     finally:
         env.close()
-    write_mp4(video, frames, fps=fps)
-    return {"video": str(video), "frames": len(frames), "size": list(frames[0].shape[:2]), "episodes": summary}
+    return {"video": str(video), "frames": count, "size": list(shape[:2]), "episodes": summary}
