@@ -91,3 +91,11 @@ def test_missing_project_dataset_says_how_it_is_generated(tmp_path: Path, monkey
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "empty_root"))
     with pytest.raises(ValueError, match=r"the sb3tap/\* datasets are not on Minari's server, they are made with"):
         resolve_datasets("sb3tap/hopper/medium-v0")
+
+
+def test_load_downloads_the_dataset_to_resume_on(remote: tuple[str, list[str]], tmp_path: Path) -> None:
+    dataset_id, calls = remote
+    BC("MlpPolicy", dataset=dataset_id, download=True, **SMALL).save(tmp_path / "bc.zip")
+    shutil.rmtree(get_dataset_path(dataset_id))  # gone again: e.g. another machine
+    resumed = BC.load(tmp_path / "bc.zip", dataset=dataset_id, download=True)
+    assert calls == [dataset_id, dataset_id] and resumed.learn(1).num_timesteps == 1
