@@ -306,7 +306,16 @@ class VideoRecorderCallback(BaseCallback):
 
     def record(self) -> None:
         """Run the episode now and log its video at the current update."""
-        env = self.make_env() if self.make_env is not None else make_rendering_env(self.model.make_eval_env)
+        if self.make_env is not None:
+            env = self.make_env()
+        else:
+            make_eval_env = getattr(self.model, "make_eval_env", None)  # an offline algorithm's; not SB3's own models'
+            if make_eval_env is None:
+                raise ValueError(
+                    f"VideoRecorderCallback needs make_env= for a {type(self.model).__name__} (expected a model with "
+                    "make_eval_env, e.g. sb3_tap's algorithms, or an env factory)"
+                )
+            env = make_rendering_env(make_eval_env)
         try:
             episode = record_episode(self.model, env, seed=self.seed, deterministic=self.deterministic)
         finally:

@@ -208,7 +208,7 @@ def _draw_panel(
         warnings.simplefilter("ignore", UserWarning)
         figure.tight_layout()
     figure.canvas.draw()
-    background = np.asarray(figure.canvas.buffer_rgba())[..., :3].copy()
+    background = np.asarray(figure.canvas.buffer_rgba())[..., :3].copy()  # type: ignore[attr-defined]  # Agg's canvas
     # pixel column of each step, and the rows of the plot area (matplotlib's y axis points up)
     x_pixels = axis.transData.transform(np.stack([steps, np.zeros(len(steps))], axis=1))[:, 0].round().astype(int)
     (_, bottom), (_, top) = axis.transAxes.transform([(0, 0), (1, 1)])
@@ -248,7 +248,7 @@ def write_mp4(path: str | Path, frames: Iterable[np.ndarray], fps: int = 30) -> 
                     shape = frame.shape
                 elif frame.shape != shape:
                     raise ValueError(f"expected frames of one size, {shape}, got one of {frame.shape} (frame {count})")
-                writer.append_data(frame)
+                writer.append_data(frame)  # type: ignore[attr-defined]  # the FFMPEG plugin's writer
                 count += 1
         if shape is None:
             raise ValueError("expected at least one frame, got none")
