@@ -23,7 +23,7 @@ class NormalizedScoreWrapper(gym.Wrapper):
     ``info["episode"]["normalized_score"]``; an outer ``Monitor(env, info_keywords=("normalized_score",))`` records it
     in its CSV. The reference scores come from a dataset's metadata or are given directly::
 
-        env = NormalizedScoreWrapper(recover_eval_env("sb3tap/hopper/medium-v0"), "sb3tap/hopper/medium-v0")
+        env = NormalizedScoreWrapper(recover_eval_env("mujoco/hopper/medium-v0"), "mujoco/hopper/medium-v0")
         env = NormalizedScoreWrapper(gym.make("Hopper-v5"), ref_min_score=-20.3, ref_max_score=3234.3)
 
     From a zoo YAML file: ``env_wrapper: sb3_tap.wrappers.NormalizedScoreWrapper`` (the zoo passes the run's datasets).
