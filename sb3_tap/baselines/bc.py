@@ -13,6 +13,7 @@ from torch import nn
 
 from sb3_tap.common.policies import OfflinePolicy
 from sb3_tap.common.transition_algorithm import TransitionOfflineAlgorithm
+from sb3_tap.common.updates import gradient_step
 
 
 class BCPolicy(OfflinePolicy):
@@ -25,6 +26,8 @@ class BCPolicy(OfflinePolicy):
     :param activation_fn: hidden activation
     :param gaussian: learn a state-dependent Gaussian (maximum likelihood) instead of a deterministic regression
     """
+
+    constructor_attributes: ClassVar[tuple[str, ...]] = ("net_arch", "activation_fn", "gaussian")
 
     def __init__(
         self,
@@ -43,11 +46,6 @@ class BCPolicy(OfflinePolicy):
         self.net = nn.Sequential(*create_mlp(self.obs_dim, out_dim, self.net_arch, activation_fn))
         self.distribution = SquashedDiagGaussianDistribution(self.action_dim) if gaussian else None
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=lr_schedule(1))
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        data.update(net_arch=self.net_arch, activation_fn=self.activation_fn, gaussian=self.gaussian)
-        return data
 
     def _mean_log_std(self, normalized_obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         mean, log_std = self.net(normalized_obs).chunk(2, dim=-1)
@@ -97,7 +95,5 @@ class BC(TransitionOfflineAlgorithm):
         self._update_learning_rate(self.policy.optimizer)
         with self.autocast():
             loss = self.policy.loss(batch["observations"], batch["actions"])
-        self.policy.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        self.policy.optimizer.step()
+        gradient_step(self.policy.optimizer, loss)
         return {"train/actor_loss": loss.detach()}

@@ -1,10 +1,11 @@
 """``sb3-tap quickstart``: the whole pipeline in minutes on a CPU.
 
 1. collect D4RL-style InvertedPendulum-v5 datasets (``quickstart/invertedpendulum/{medium,expert,medium-replay}-v0``)
-   with a small, fast SAC (:func:`sb3_tap.data.collect.generate_datasets`; episodes capped at 200 steps);
+   with a small, fast SAC (:func:`sb3_tap.collect.generate_datasets`; episodes capped at 200 steps);
 2. train TAP on the medium dataset with the ``quickstart`` profile of ``zoo_configs/tap.yml`` (the ``cpu`` profile
    shrunk: see that file) through ``sb3-tap train``;
-3. evaluate it with ``sb3-tap evaluate`` and print the normalised score and where the tensorboard logs are.
+3. evaluate it with ``sb3-tap evaluate``'s convention (the final model, env seeds from 0) and print the normalised
+   score, the command that reproduces it, and where the tensorboard logs are.
 
 Everything goes under ``--folder`` (default ``logs/quickstart``): the datasets in ``datasets/`` (a Minari root: set
 ``MINARI_DATASETS_PATH`` to it to reuse them), the run in ``runs/tap/...``. A second call reuses the datasets.
@@ -54,7 +55,7 @@ def collect(seed: int = 0, work_dir: str | Path | None = None) -> None:
     import gymnasium as gym
     from minari.storage.datasets_root_dir import get_dataset_path
 
-    from sb3_tap.data.collect import DATASET_NAMES, generate_datasets
+    from sb3_tap.collect import DATASET_NAMES, generate_datasets
 
     if all((get_dataset_path(dataset_id(name)) / "data").is_dir() for name in DATASET_NAMES):
         print(f"[quickstart] datasets {', '.join(dataset_id(n) for n in DATASET_NAMES)} exist: reusing them")
@@ -62,7 +63,7 @@ def collect(seed: int = 0, work_dir: str | Path | None = None) -> None:
     spec = dataclasses.replace(gym.spec(ENV_ID), max_episode_steps=MAX_EPISODE_STEPS)
     print(f"[quickstart] 1/3 collecting datasets: SAC for {SAC_STEPS} steps on {ENV_ID} (episodes of <= {MAX_EPISODE_STEPS})")
     generate_datasets(
-        spec,  # type: ignore[arg-type]  # generate_datasets goes through env_spec_of, which takes a spec as well
+        spec,
         NAMESPACE,
         SAC_STEPS,
         checkpoint_freq=1000,
@@ -89,7 +90,7 @@ def quickstart(
     """
     import torch
 
-    from sb3_tap.zoo.evaluate import evaluate, format_report
+    from sb3_tap.zoo.evaluate import DEFAULT_MODEL, DEFAULT_SEED, evaluate, format_report
     from sb3_tap.zoo.train import TrainOptions, train
 
     start = time.perf_counter()
@@ -116,12 +117,14 @@ def quickstart(
     run = train(options)
     trained = time.perf_counter()
 
-    print("[quickstart] 3/3 evaluating the final model")
-    report = evaluate(str(run.path), which="final", seed=seed + 1, threads=threads)
+    print("[quickstart] 3/3 evaluating the final model (the convention for a run's score: final model, env seeds from 0)")
+    report = evaluate(str(run.path), which=DEFAULT_MODEL, seed=DEFAULT_SEED, threads=threads)
     print(format_report(report))
     score = report.get("normalized_score")
     if score is not None:
         print(f"[quickstart] TAP normalised score on {dataset_id(TRAIN_ON)}: {score['mean']:.1f} +- {score['se']:.1f}")
+    # the model file rebuilds its env: the command needs no MINARI_DATASETS_PATH
+    print(f"[quickstart] this figure again (rewrites its report): {report['command']} --overwrite")
     print(f"[quickstart] tensorboard logs: tensorboard --logdir {run.path / 'tensorboard'}")
     print(f"[quickstart] reuse the datasets with: export MINARI_DATASETS_PATH={datasets_root}")
     print(
