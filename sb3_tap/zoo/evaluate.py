@@ -21,6 +21,7 @@ from __future__ import annotations
 import re
 import time
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -157,6 +158,239 @@ def _summary(values: list[float]) -> dict[str, float]:
     return {"mean": float(np.mean(values)), "se": standard_error(values), "std": float(np.std(values))}
 
 
+@dataclass(frozen=True)
+class EpisodeSettings:
+    """What an evaluation runs: how many episodes, over how many envs side by side, with which actions."""
+
+    #: episodes in all
+    episodes: int
+    #: envs stepped side by side (at most ``episodes``)
+    n_envs: int
+    #: deterministic actions
+    deterministic: bool
+
+
+@dataclass(frozen=True)
+class EpisodeResults:
+    """What the episodes of an evaluation gave (see :func:`run_episodes`)."""
+
+    #: episode returns
+    returns: list[float]
+    #: episode lengths
+    lengths: list[int]
+    #: seconds of each ``predict`` call
+    latencies: list[float]
+    #: seconds of all the episodes
+    wall_s: float
+
+
+def open_run(path: str | Path, threads: int) -> RunDir:
+    """The run directory at ``path``, with torch's threads set for the episodes to come (``evaluate`` and ``record``).
+
+    :param path: run directory
+    :param threads: torch intra-op threads (0: torch's default)
+    :raises ZooError: when ``path`` is not a run directory
+    """
+    import torch
+
+    if threads > 0:
+        torch.set_num_threads(threads)
+    return RunDir(Path(path)).require_run()
+
+
+def refuse_to_replace(file: Path, overwrite: bool, what: str, output_value: str) -> None:
+    """Stop, before any episode, when ``file`` exists and may not be replaced: a report or a video is never lost
+    to a rerun by accident.
+
+    :param file: the file about to be written
+    :param overwrite: replacing it is allowed (``--overwrite``)
+    :param what: what the existing file is, said after its name (``""``: nothing)
+    :param output_value: the ``--output`` value the message suggests (``FILE``, ``FILE.mp4``)
+    :raises ZooError: when the file exists and ``overwrite`` is false
+    """
+    if file.exists() and not overwrite:
+        raise ZooError(f"{file} exists{what}; expected a new file: pass --overwrite to replace it, or --output {output_value}")
+
+
+def episode_settings(
+    config: Mapping[str, Any], episodes: int | None, n_envs: int | None, deterministic: bool | None
+) -> EpisodeSettings:
+    """The evaluation's settings: those given, else the run's own (from its config), checked.
+
+    :param config: the run's config (``eval_episodes``, ``n_envs``, ``eval_deterministic``)
+    :param episodes: episodes (None: the run's ``eval_episodes``, else 10)
+    :param n_envs: envs side by side (None: the run's ``n_envs``, else 1)
+    :param deterministic: deterministic actions (None: the run's ``eval_deterministic``, else True)
+    :raises ZooError: when episodes or envs are below 1
+    """
+    episodes = int(episodes if episodes is not None else config.get("eval_episodes") or 10)
+    n_envs = int(n_envs if n_envs is not None else config.get("n_envs") or 1)
+    deterministic = bool(config.get("eval_deterministic", True) if deterministic is None else deterministic)
+    if episodes < 1 or n_envs < 1:
+        raise ZooError(f"--episodes and --n-envs must be >= 1, got {episodes} and {n_envs}")
+    # more envs than episodes would step envs whose episodes are never counted
+    return EpisodeSettings(episodes=episodes, n_envs=min(n_envs, episodes), deterministic=deterministic)
+
+
+def new_report_file(
+    run: RunDir,
+    output: str | None,
+    label: str,
+    seed: int,
+    settings: EpisodeSettings,
+    planning: Mapping[str, Any],
+    overwrite: bool,
+) -> Path:
+    """The file the report goes to, checked before any episode runs (see :func:`refuse_to_replace`).
+
+    :param run: the run directory
+    :param output: the report's file (None: ``RUN_DIR/`` + :func:`report_name`)
+    :param label: the model's label
+    :param seed: seed of the first env reset
+    :param settings: the evaluation's settings
+    :param planning: planning settings changed for this evaluation
+    :param overwrite: replace an existing report
+    :raises ZooError: when the file exists and ``overwrite`` is false
+    """
+    name = report_name(label, seed, settings.episodes, settings.n_envs, settings.deterministic, planning)
+    report_file = Path(output) if output else run.path / name
+    refuse_to_replace(report_file, overwrite, " (an earlier evaluation's report)", "FILE")
+    return report_file
+
+
+def apply_planning(model: Any, planning: Mapping[str, Any]) -> None:
+    """Change a planner's planning settings before its episodes (nothing to do when none are given).
+
+    :param model: the agent (TAP or TT when ``planning`` is not empty)
+    :param planning: planning settings, e.g. ``{"beam_width": 128}``
+    :raises ZooError: when the model rejects a setting
+    """
+    if planning:
+        try:
+            model.set_planning(**planning)
+        except ValueError as error:
+            raise ZooError(f"--planning: {error}") from error
+
+
+def make_episode_envs(
+    model: Any,
+    datasets: list[str],
+    env_wrapper: Any,
+    n_envs: int,
+    seed: int,
+    references: tuple[float, float] | None,
+) -> Any:
+    """The evaluation's VecEnv, made from the model file (its ``make_eval_env``), so that no dataset is needed.
+
+    :param model: the agent
+    :param datasets: the run's datasets
+    :param env_wrapper: the run's ``env_wrapper`` setting
+    :param n_envs: envs side by side
+    :param seed: seed of the env resets (env i: ``seed + i``)
+    :param references: reference scores to normalise the returns with (None: returns only)
+    :raises ZooError: when the env cannot be made
+    """
+    from sb3_tap.zoo.envs import make_eval_vec_env
+
+    try:
+        return make_eval_vec_env(datasets, n_envs, env_wrapper, seed=seed, make_env=model.make_eval_env, references=references)
+    except ValueError as error:  # a model file of an earlier version, whose dataset is not here
+        raise ZooError(str(error)) from error
+
+
+def run_timed_episodes(model: Any, vec_env: Any, settings: EpisodeSettings, progress_bar: bool) -> EpisodeResults:
+    """Run the evaluation's episodes (see :func:`run_episodes`), timing them all, and close the envs.
+
+    :param model: the agent
+    :param vec_env: the evaluation's VecEnv (:func:`make_episode_envs`)
+    :param settings: the evaluation's settings
+    :param progress_bar: show a progress bar over episodes
+    """
+    start = time.perf_counter()
+    returns, lengths, latencies = run_episodes(model, vec_env, settings.episodes, settings.deterministic, progress_bar)
+    wall = time.perf_counter() - start
+    vec_env.close()
+    return EpisodeResults(returns=returns, lengths=lengths, latencies=latencies, wall_s=wall)
+
+
+def build_report(
+    run: RunDir,
+    args: Mapping[str, Any],
+    model: Any,
+    model_file: str,
+    label: str,
+    seed: int,
+    settings: EpisodeSettings,
+    planning: Mapping[str, Any],
+    results: EpisodeResults,
+    references: tuple[float, float] | None,
+) -> dict[str, Any]:
+    """The report of an evaluation (without its ``report_file``, which :func:`write_report` adds).
+
+    :param run: the run directory
+    :param args: the run's arguments (``args.yml``: its algorithm and datasets)
+    :param model: the agent
+    :param model_file: the model's file
+    :param label: the model's label
+    :param seed: seed of the first env reset
+    :param settings: the evaluation's settings
+    :param planning: planning settings changed for this evaluation
+    :param results: what the episodes gave
+    :param references: the reference scores the returns are normalised with (None: returns only)
+    """
+    from sb3_tap.data.scores import normalize_returns
+
+    info = model.evaluation_info
+    returns, latencies = results.returns, results.latencies
+    report: dict[str, Any] = {
+        "run_dir": str(run.path),
+        "algo": args["algo"],
+        "datasets": list(args["datasets"]),
+        "model": model_file,
+        "model_label": label,
+        "num_timesteps": int(model.num_timesteps),
+        "episodes": len(returns),
+        "n_envs": settings.n_envs,
+        "deterministic": settings.deterministic,
+        "seed": seed,
+        "planning": dict(planning),
+        "returns": returns,
+        "lengths": results.lengths,
+        "return": _summary(returns),
+        "length": _summary([float(n) for n in results.lengths]),
+        "latency_ms": {
+            "per_call_median": 1000.0 * float(np.median(latencies)),
+            "per_env_median": 1000.0 * float(np.median(latencies)) / settings.n_envs,
+            "per_call_mean": 1000.0 * float(np.mean(latencies)),
+            "calls": len(latencies),
+        },
+        "wall_s": round(results.wall_s, 3),
+        "normalized_score": None,  # no reference scores in the dataset: returns only
+        "reference_scores": None,
+        "dataset_score": info.dataset_score if info is not None else None,
+        "command": evaluate_command(run.path, label, seed, settings.episodes, settings.n_envs),
+    }
+    if references is not None:
+        scores = normalize_returns(returns, references).tolist()
+        report["normalized_scores"] = scores
+        report["normalized_score"] = _summary(scores)
+        report["reference_scores"] = {"ref_min_score": references[0], "ref_max_score": references[1]}
+    return report
+
+
+def write_report(report: dict[str, Any], report_file: Path) -> None:
+    """Write the report (its own file name added as ``report_file``) in one step: never a half-written report.
+
+    :param report: what :func:`build_report` made
+    :param report_file: where it goes
+    """
+    from sb3_tap.common.files import write_json_atomically
+
+    report_file.parent.mkdir(parents=True, exist_ok=True)
+    report["report_file"] = str(report_file)
+    write_json_atomically(report_file, report)
+
+
 def evaluate(
     path: str,
     episodes: int | None = None,
@@ -192,85 +426,31 @@ def evaluate(
     :param overwrite: replace an existing report file (otherwise an existing one is an error, before any episode)
     :return: the report (also written to the file)
     """
-    import torch
-
-    from sb3_tap.common.files import write_json_atomically
-    from sb3_tap.data.scores import normalize_returns
-    from sb3_tap.zoo.envs import make_eval_vec_env
-
-    if threads > 0:
-        torch.set_num_threads(threads)
-    run = RunDir(Path(path)).require_run()
+    run = open_run(path, threads)
     args, config = run.args(), run.config()
     datasets = list(args["datasets"])
-    episodes = int(episodes if episodes is not None else config.get("eval_episodes") or 10)
-    n_envs = int(n_envs if n_envs is not None else config.get("n_envs") or 1)
-    deterministic = bool(config.get("eval_deterministic", True) if deterministic is None else deterministic)
-    if episodes < 1 or n_envs < 1:
-        raise ZooError(f"--episodes and --n-envs must be >= 1, got {episodes} and {n_envs}")
-    n_envs = min(n_envs, episodes)  # more envs than episodes would step envs whose episodes are never counted
+    settings = episode_settings(config, episodes, n_envs, deterministic)
     model, model_file, label = load_run_model(run, which, device, allow_pickle)
-    name = report_name(label, seed, episodes, n_envs, deterministic, planning or {})
-    report_file = Path(output) if output else run.path / name
-    if report_file.exists() and not overwrite:
-        raise ZooError(
-            f"{report_file} exists (an earlier evaluation's report); expected a new file: pass --overwrite to replace "
-            "it, or --output FILE"
-        )
-    if planning:
-        try:
-            model.set_planning(**planning)
-        except ValueError as error:
-            raise ZooError(f"--planning: {error}") from error
-    info = model.evaluation_info
-    references = info.references if info is not None else _dataset_references(datasets)
-    try:
-        vec_env = make_eval_vec_env(
-            datasets, n_envs, config.get("env_wrapper"), seed=seed, make_env=model.make_eval_env, references=references
-        )
-    except ValueError as error:  # a model file of an earlier version, whose dataset is not here
-        raise ZooError(str(error)) from error
-    start = time.perf_counter()
-    returns, lengths, latencies = run_episodes(model, vec_env, episodes, deterministic, progress_bar)
-    wall = time.perf_counter() - start
-    vec_env.close()
-    report: dict[str, Any] = {
-        "run_dir": str(run.path),
-        "algo": args["algo"],
-        "datasets": datasets,
-        "model": model_file,
-        "model_label": label,
-        "num_timesteps": int(model.num_timesteps),
-        "episodes": len(returns),
-        "n_envs": n_envs,
-        "deterministic": deterministic,
-        "seed": seed,
-        "planning": dict(planning or {}),
-        "returns": returns,
-        "lengths": lengths,
-        "return": _summary(returns),
-        "length": _summary([float(n) for n in lengths]),
-        "latency_ms": {
-            "per_call_median": 1000.0 * float(np.median(latencies)),
-            "per_env_median": 1000.0 * float(np.median(latencies)) / n_envs,
-            "per_call_mean": 1000.0 * float(np.mean(latencies)),
-            "calls": len(latencies),
-        },
-        "wall_s": round(wall, 3),
-        "normalized_score": None,  # no reference scores in the dataset: returns only
-        "reference_scores": None,
-        "dataset_score": info.dataset_score if info is not None else None,
-        "command": evaluate_command(run.path, label, seed, episodes, n_envs),
-    }
-    if references is not None:
-        scores = normalize_returns(returns, references).tolist()
-        report["normalized_scores"] = scores
-        report["normalized_score"] = _summary(scores)
-        report["reference_scores"] = {"ref_min_score": references[0], "ref_max_score": references[1]}
-    report_file.parent.mkdir(parents=True, exist_ok=True)
-    report["report_file"] = str(report_file)
-    write_json_atomically(report_file, report)
+    planning = dict(planning or {})
+    report_file = new_report_file(run, output, label, seed, settings, planning, overwrite)
+    apply_planning(model, planning)
+    references = reference_scores_of(model, datasets)
+    vec_env = make_episode_envs(model, datasets, config.get("env_wrapper"), settings.n_envs, seed, references)
+    results = run_timed_episodes(model, vec_env, settings, progress_bar)
+    report = build_report(run, args, model, model_file, label, seed, settings, planning, results, references)
+    write_report(report, report_file)
     return report
+
+
+def reference_scores_of(model: Any, datasets: list[str]) -> tuple[float, float] | None:
+    """The reference scores that normalise the model's returns: those its file stores, else (a file saved by an
+    earlier version stores none) the datasets' own, where they are here; None when neither has any.
+
+    :param model: the agent
+    :param datasets: the run's datasets
+    """
+    info = model.evaluation_info
+    return info.references if info is not None else _dataset_references(datasets)
 
 
 def _dataset_references(datasets: list[str]) -> tuple[float, float] | None:
