@@ -11,6 +11,7 @@ import argparse
 import shlex
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 from sb3_tap.zoo.errors import ZooError
 
@@ -28,43 +29,83 @@ EPILOG = """examples (Minari's public datasets; --download fetches a missing one
 """
 
 
+#: The flags that several sub-commands take, each defined once here: its option strings and its argparse settings
+#: (type, default, metavar, ...). A sub-command adds one with :func:`_add_flags` as it stands, or with
+#: :func:`_add_flag` and the help text (or ``required``) that says what the flag means there, e.g. "of every trial".
+_SHARED_FLAGS: dict[str, tuple[tuple[str, ...], dict[str, Any]]] = {
+    "--algo": (("--algo",), {"help": "tap, iql, cql, td3bc, bc or tt"}),
+    "--dataset": (("--dataset",), {"nargs": "+", "action": "extend", "metavar": "ID"}),
+    "--profile": (("--profile",), {}),
+    "--eval-episodes": (("--eval-episodes",), {"type": int}),
+    "-n": (("-n", "--n-timesteps"), {"type": int}),
+    "-params": (("-params", "--hyperparams"), {"nargs": "+", "action": "extend", "default": [], "metavar": "KEY:VALUE"}),
+    "--log-folder": (("--log-folder",), {"default": "logs"}),
+    "--conf-dir": (("--conf-dir",), {"help": "folder of the <algo>.yml files (default: zoo_configs)"}),
+    "--device": (("--device",), {"default": "auto"}),
+    "--threads": (("--threads",), {"type": int, "default": 1, "help": "torch threads (0: torch's default)"}),
+    "--no-progress": (("--no-progress",), {"action": "store_true"}),
+    "--path": (("--path",), {"required": True, "metavar": "RUN_DIR", "help": "run directory"}),
+    "--model": (("--model",), {"choices": ("final", "best", "auto"), "default": "final"}),
+    "--backend": (("--backend",), {"choices": ("local", "ray"), "default": "local"}),
+}
+
+
+def _add_flag(parser: argparse.ArgumentParser, name: str, **changes: Any) -> None:
+    """Add the shared flag ``name`` (a key of :data:`_SHARED_FLAGS`) to ``parser``, with this sub-command's ``changes``
+    (its help text, ``required``) over the shared settings.
+
+    :param parser: a sub-command's parser
+    :param name: the flag's key in :data:`_SHARED_FLAGS`
+    :param changes: argparse settings of this sub-command
+    """
+    option_strings, settings = _SHARED_FLAGS[name]
+    parser.add_argument(*option_strings, **{**settings, **changes})
+
+
+def _add_flags(parser: argparse.ArgumentParser, *names: str) -> None:
+    """Add the shared flags ``names`` to ``parser`` as they stand, in this order (the order of ``--help``).
+
+    :param parser: a sub-command's parser
+    :param names: keys of :data:`_SHARED_FLAGS`
+    """
+    for name in names:
+        _add_flag(parser, name)
+
+
 def _add_train(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "train",
         help="train one algorithm on one dataset (or several, concatenated)",
         description="Train one run into <log-folder>/<algo>/<dataset>_<N>/ (resumable from its checkpoints).",
     )
-    parser.add_argument("--algo", help="tap, iql, cql, td3bc, bc or tt")
-    parser.add_argument(
-        "--dataset", nargs="+", action="extend", default=[], metavar="ID", help="Minari dataset id(s); several are combined"
-    )
+    _add_flags(parser, "--algo")
+    # [] without --dataset, not None: train --resume needs none (it takes the run's own, from args.yml)
+    _add_flag(parser, "--dataset", default=[], help="Minari dataset id(s); several are combined")
     parser.add_argument(
         "--download", action="store_true",
         help="download datasets not found locally from Minari's server (e.g. mujoco/hopper/medium-v0)",
     )  # fmt: skip
-    parser.add_argument("--profile", help="hyper-parameter profile of the YAML file (e.g. cpu)")
+    _add_flag(parser, "--profile", help="hyper-parameter profile of the YAML file (e.g. cpu)")
     parser.add_argument("--seed", type=int, help="seed (default: random, recorded in args.yml)")
     parser.add_argument("-tb", "--tensorboard-log", help="tensorboard root: DIR/<algo>/<run> (default: RUN_DIR/tensorboard)")
     parser.add_argument("--eval-freq", type=int, help="evaluate every N gradient updates (0: at the end only)")
-    parser.add_argument("--eval-episodes", type=int, help="episodes per evaluation (0: no evaluation)")
+    _add_flag(parser, "--eval-episodes", help="episodes per evaluation (0: no evaluation)")
     parser.add_argument(
         "--video-freq", type=int, metavar="N",
         help="log a video of one evaluation episode to tensorboard every N updates and at the end (0: at the end only; "
         "rendered headless, MUJOCO_GL=egl unless set)",
     )  # fmt: skip
-    parser.add_argument("-n", "--n-timesteps", type=int, help="gradient updates (overrides the YAML n_timesteps)")
-    parser.add_argument(
-        "-params", "--hyperparams", nargs="+", action="extend", default=[], metavar="KEY:VALUE",
+    _add_flag(parser, "-n", help="gradient updates (overrides the YAML n_timesteps)")
+    _add_flag(
+        parser, "-params",
         help="override hyper-parameters, e.g. batch_size:64 policy_kwargs:dict(n_layer=2) policy_kwargs.n_embd:64",
     )  # fmt: skip
-    parser.add_argument("--log-folder", default="logs", help="root of the run directories")
+    _add_flag(parser, "--log-folder", help="root of the run directories")
     parser.add_argument("--run-dir", help="use this run directory (resumed if it holds an unfinished run)")
     parser.add_argument("--resume", metavar="RUN_DIR", help="resume the run in RUN_DIR from its newest checkpoint")
-    parser.add_argument("--conf-dir", help="folder of the <algo>.yml files (default: zoo_configs)")
-    parser.add_argument("--device", default="auto")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (0: torch's default)")
+    _add_flags(parser, "--conf-dir", "--device", "--threads")
     parser.add_argument("--verbose", type=int, default=1)
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_flag(parser, "--no-progress", help="no progress bar")
     parser.set_defaults(handler=_run_train)
 
 
@@ -105,21 +146,19 @@ def _add_evaluate(subparsers: argparse._SubParsersAction) -> None:
         "RUN_DIR/evaluation_<model>_seed<S>_<N>ep_<E>envs.json. The run's score by convention: the final model, "
         "env seeds from 0 (the defaults).",
     )
-    parser.add_argument("--path", required=True, metavar="RUN_DIR", help="run directory")
+    _add_flags(parser, "--path")
     parser.add_argument("--episodes", type=int, help="episodes (default: the run's eval_episodes)")
     parser.add_argument("--n-envs", type=int, help="envs stepped side by side, one batched predict per step")
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument("--deterministic", action="store_true", default=None, help="deterministic actions")
     mode.add_argument("--stochastic", dest="deterministic", action="store_false", help="stochastic actions")
-    parser.add_argument(
-        "--model", choices=("final", "best", "auto"), default="final",
+    _add_flag(
+        parser, "--model",
         help="final (the convention for a run's score), best (chosen by the training-time evaluations), or auto: best "
         "if saved, else final, else the newest checkpoint",
     )  # fmt: skip
     parser.add_argument("--seed", type=int, default=0, help="seed of the first env reset (env i: seed + i)")
-    parser.add_argument("--device", default="auto")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (0: torch's default)")
-    parser.add_argument("--no-progress", action="store_true")
+    _add_flags(parser, "--device", "--threads", "--no-progress")
     parser.add_argument(
         "--planning", nargs="+", action="extend", default=[], metavar="KEY:VALUE",
         help="change planning settings of a TAP or TT model first, e.g. beam_width:128 ood_weight:100",
@@ -171,10 +210,9 @@ def _add_sweep(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--log-folder", help="override the sweep's log_folder")
     parser.add_argument("--report-only", action="store_true", help="only rebuild results.csv / table.md from finished runs")
     parser.add_argument("--dry-run", action="store_true", help="check the file and list the runs without training")
-    parser.add_argument("--conf-dir", help="folder of the <algo>.yml files (default: zoo_configs)")
-    parser.add_argument("--device", default="auto")
-    parser.add_argument(
-        "--backend", choices=("local", "ray"), default="local",
+    _add_flags(parser, "--conf-dir", "--device")
+    _add_flag(
+        parser, "--backend",
         help="local: processes on this machine; ray: one Ray task per run, with the resources of the algorithm's YAML",
     )  # fmt: skip
     parser.add_argument(
@@ -222,8 +260,8 @@ def _add_optimize(subparsers: argparse._SubParsersAction) -> None:
         "flags, report their evaluations to the pruner; the study lives in Optuna's storage (resumable, shareable). "
         "Writes logs/optimize/<algo>/<dataset>/: trials.csv, trials.md, best_profile.yml, conf/<algo>.yml, plots.",
     )
-    parser.add_argument("--algo", required=True, help="tap, iql, cql, td3bc, bc or tt")
-    parser.add_argument("--dataset", nargs="+", action="extend", required=True, metavar="ID", help="Minari dataset id(s)")
+    _add_flag(parser, "--algo", required=True)
+    _add_flag(parser, "--dataset", required=True, help="Minari dataset id(s)")
     parser.add_argument("--n-trials", type=int, default=20, help="the study's target of finished (complete or pruned) trials")
     parser.add_argument("--storage", help="Optuna storage URL (default: sqlite:///<out>/study.db; any RDB URL works)")
     parser.add_argument("--study-name", help="study name (default: <algo>-<dataset>)")
@@ -234,24 +272,20 @@ def _add_optimize(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--n-evaluations", type=int, help="evaluations per trial (default: from the config's eval_freq)")
     parser.add_argument("--n-jobs", type=int, default=1, help="trials at once (local: worker processes; ray: worker tasks)")
-    parser.add_argument("--backend", choices=("local", "ray"), default="local")
+    _add_flags(parser, "--backend")
     parser.add_argument("--address", help="--backend ray: the cluster (auto, HOST:PORT or ray://HOST:PORT)")
-    parser.add_argument("--profile", help="budget profile of every trial (e.g. cpu)")
-    parser.add_argument("-n", "--n-timesteps", type=int, help="gradient updates of every trial")
-    parser.add_argument("--eval-episodes", type=int, help="episodes per evaluation")
-    parser.add_argument(
-        "-params", "--hyperparams", nargs="+", action="extend", default=[], metavar="KEY:VALUE",
-        help="fixed hyper-parameters of every trial (not searched)",
-    )  # fmt: skip
+    _add_flag(parser, "--profile", help="budget profile of every trial (e.g. cpu)")
+    _add_flag(parser, "-n", help="gradient updates of every trial")
+    _add_flag(parser, "--eval-episodes", help="episodes per evaluation")
+    _add_flag(parser, "-params", help="fixed hyper-parameters of every trial (not searched)")
     parser.add_argument(
         "--objective-last", type=int, default=1, metavar="K",
         help="objective: mean normalised score of the last K evaluations (default 1: the final one)",
     )  # fmt: skip
     parser.add_argument("--seed", type=int, default=0, help="training seed of every trial (sampler: seed + worker)")
-    parser.add_argument("--log-folder", default="logs", help="outputs go to <log-folder>/optimize/<algo>/<dataset>/")
-    parser.add_argument("--conf-dir", help="folder of the <algo>.yml files (default: zoo_configs)")
-    parser.add_argument("--device", default="auto")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads per trial")
+    _add_flag(parser, "--log-folder", help="outputs go to <log-folder>/optimize/<algo>/<dataset>/")
+    _add_flags(parser, "--conf-dir", "--device")
+    _add_flag(parser, "--threads", help="torch threads per trial")
     parser.add_argument("--no-base-trial", action="store_true", help="do not start a new study with the base configuration")
     parser.add_argument("--profile-name", default="tuned", help="name of the best profile written")
     parser.add_argument("--worker", type=int, help=argparse.SUPPRESS)
@@ -347,11 +381,11 @@ def _add_record(subparsers: argparse._SubParsersAction) -> None:
         "(MUJOCO_GL=egl unless set); --plan draws a TAP model's predicted return beside the frames against the "
         "return the episode then collected.",
     )
-    parser.add_argument("--path", required=True, metavar="RUN_DIR", help="run directory")
+    _add_flags(parser, "--path")
     parser.add_argument("--episodes", type=int, default=1)
     parser.add_argument("--output", metavar="FILE.mp4", help="default: RUN_DIR/video_<model>_seed<S>_<N>ep[_plan].mp4")
     parser.add_argument("--plan", action="store_true", help="draw the plans' predicted return beside the frames (TAP)")
-    parser.add_argument("--model", choices=("final", "best", "auto"), default="final")
+    _add_flags(parser, "--model")
     parser.add_argument("--seed", type=int, default=0, help="seed of the first episode's reset")
     parser.add_argument("--width", type=int, default=480)
     parser.add_argument("--height", type=int, default=480)
@@ -360,8 +394,7 @@ def _add_record(subparsers: argparse._SubParsersAction) -> None:
         "--camera", default="auto",
         help="MuJoCo camera name (auto: the body-tracking camera 'track' where the env has one, else its default view)",
     )  # fmt: skip
-    parser.add_argument("--device", default="auto")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (0: torch's default)")
+    _add_flags(parser, "--device", "--threads")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing video (default: refuse)")
     parser.set_defaults(handler=_run_record)
 
@@ -397,8 +430,7 @@ def _add_quickstart(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--folder", default="logs/quickstart", help="datasets and runs go here")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (0: torch's default)")
-    parser.add_argument("-params", "--hyperparams", nargs="+", action="extend", default=[], metavar="KEY:VALUE")
+    _add_flags(parser, "--threads", "-params")
     parser.set_defaults(handler=_run_quickstart)
 
 
