@@ -109,25 +109,36 @@ def _add_train(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=_run_train)
 
 
+def _training_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The options of training that ``train`` and ``optimize`` (for every trial) take from the same flags, by the
+    names of :class:`~sb3_tap.zoo.train.TrainOptions` and :class:`~sb3_tap.zoo.optimize.OptimizeOptions`.
+
+    :param args: the parsed flags of ``train`` or ``optimize``
+    """
+    return {
+        "algo": args.algo,
+        "datasets": list(args.dataset),
+        "profile": args.profile,
+        "seed": args.seed,
+        "eval_episodes": args.eval_episodes,
+        "n_timesteps": args.n_timesteps,
+        "params": list(args.hyperparams),
+        "log_folder": args.log_folder,
+        "config_dir": args.conf_dir,
+        "device": args.device,
+        "threads": args.threads,
+    }
+
+
 def _run_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
     from sb3_tap.zoo.train import TrainOptions, train
 
     options = TrainOptions(
-        algo=args.algo,
-        datasets=list(args.dataset),
-        profile=args.profile,
-        seed=args.seed,
+        **_training_options(args),
         tensorboard_log=args.tensorboard_log,
         eval_freq=args.eval_freq,
-        eval_episodes=args.eval_episodes,
-        n_timesteps=args.n_timesteps,
-        params=list(args.hyperparams),
-        log_folder=args.log_folder,
         run_dir=args.run_dir,
         resume=args.resume,
-        config_dir=args.conf_dir,
-        device=args.device,
-        threads=args.threads,
         verbose=args.verbose,
         progress_bar=not args.no_progress,
         command=shlex.join(["sb3-tap", *argv]),
@@ -297,8 +308,7 @@ def _run_optimize(args: argparse.Namespace, argv: Sequence[str]) -> int:
 
     optimize(
         OptimizeOptions(
-            algo=args.algo,
-            datasets=list(args.dataset),
+            **_training_options(args),
             n_trials=args.n_trials,
             storage=args.storage,
             study_name=args.study_name,
@@ -309,16 +319,7 @@ def _run_optimize(args: argparse.Namespace, argv: Sequence[str]) -> int:
             n_jobs=args.n_jobs,
             backend=args.backend,
             address=args.address,
-            profile=args.profile,
-            n_timesteps=args.n_timesteps,
-            eval_episodes=args.eval_episodes,
-            params=list(args.hyperparams),
             objective_last=args.objective_last,
-            seed=args.seed,
-            log_folder=args.log_folder,
-            config_dir=args.conf_dir,
-            device=args.device,
-            threads=args.threads,
             base_trial=not args.no_base_trial,
             profile_name=args.profile_name,
             worker=args.worker,
