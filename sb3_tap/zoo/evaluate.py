@@ -307,9 +307,11 @@ def run_timed_episodes(model: Any, vec_env: Any, settings: EpisodeSettings, prog
     :param progress_bar: show a progress bar over episodes
     """
     start = time.perf_counter()
-    returns, lengths, latencies = run_episodes(model, vec_env, settings.episodes, settings.deterministic, progress_bar)
+    try:
+        returns, lengths, latencies = run_episodes(model, vec_env, settings.episodes, settings.deterministic, progress_bar)
+    finally:  # an episode that raises (a diverged model, a broken env) must not leak the envs' processes / renderers
+        vec_env.close()
     wall = time.perf_counter() - start
-    vec_env.close()
     return EpisodeResults(returns=returns, lengths=lengths, latencies=latencies, wall_s=wall)
 
 
