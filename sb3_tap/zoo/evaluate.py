@@ -309,9 +309,9 @@ def run_timed_episodes(model: Any, vec_env: Any, settings: EpisodeSettings, prog
     start = time.perf_counter()
     try:
         returns, lengths, latencies = run_episodes(model, vec_env, settings.episodes, settings.deterministic, progress_bar)
+        wall = time.perf_counter() - start
     finally:  # an episode that raises (a diverged model, a broken env) must not leak the envs' processes / renderers
         vec_env.close()
-    wall = time.perf_counter() - start
     return EpisodeResults(returns=returns, lengths=lengths, latencies=latencies, wall_s=wall)
 
 
