@@ -53,8 +53,12 @@ def write_sweep(path: Path, dataset: str, algos: dict[str, Any], log_folder: Pat
     return path
 
 
-def kill_after_checkpoint(run_dir: Path, task_name: str, killed: list[int], timeout_s: float = 120.0) -> threading.Thread:
-    """A thread that SIGKILLs the Ray worker running ``task_name`` once ``run_dir`` holds a checkpoint."""
+def kill_after_checkpoint(run_dir: Path, task_name: str, killed: list[int], timeout_s: float = 900.0) -> threading.Thread:
+    """A thread that SIGKILLs the Ray worker running ``task_name`` once ``run_dir`` holds a checkpoint.
+
+    The deadline counts from before the sweep starts, so it covers Ray's worker start-up too: on a loaded machine that
+    took over two minutes (a 120 s deadline then expired before the first checkpoint and the test failed).
+    """
 
     def watch() -> None:
         deadline = time.monotonic() + timeout_s
