@@ -173,11 +173,11 @@ def main() -> None:
         writer.writerows(rows)
     arm_lines = [f"- `{arm}`: {json.dumps(spec['params'])}" for arm, spec in arms().items()]
     text = (
-        "## TAP training A/B (cpu profile otherwise; `python benchmarks/tap_training_ab.py` rebuilds this file)\n\n"
+        "## TAP training A/B (cpu_v1 profile otherwise; `python benchmarks/tap_training_ab.py` rebuilds this file)\n\n"
         + table(rows)
         + "\n\n"
         + NOTE
-        + "\n\nArms (parameters on top of the cpu profile):\n"
+        + "\n\nArms (parameters on top of the cpu_v1 profile):\n"
         + "\n".join(arm_lines)
         + "\n"
     )

@@ -26,12 +26,12 @@ default: &locomotion
   ood_weight: 500.0           # alpha of the OOD penalty
   prob_threshold: 0.05        # beta
   planner: beam
-  learning_rate_schedule: constant  # constant | cosine (per stage: warm-up, cosine decay to 0.1 learning_rate)
   # Training options of the A/B study against the reference implementation (latentplan); the defaults, listed here,
   # keep this package's behaviour (see TAP's docstring for the reference's values):
   #   terminal_reward: add                 # add | set (reference: the terminal reward := termination_penalty)
   #   reward_stats: with_penalty           # with_penalty | without_penalty (reference: reward stats before the penalty)
   #   loss_weighting: group                # group | column (reference: one weighted mean over all s, a, r, V columns)
+  #   learning_rate_schedule: constant     # constant | cosine (per stage: warm-up, cosine decay to 0.1 learning_rate)
   #   warmup: 0.0                          # cosine only: warm-up updates (int) or fraction of each stage (float)
   #   termination_oversampling: 1.0        # >= 1: weight of windows that reach a true termination
   #   flag_truncations: true               # false: no past-end flag (and no flag loss) after time-limit truncations
@@ -79,13 +79,38 @@ default: &locomotion
     n_codes: 8192
 
 profiles:
-  # ~30-minute runs on 2 CPU cores (one torch thread per run), measured by benchmarks/tap_hopper.py on
-  # sb3tap/hopper/medium-v0 (load 2-3 on the 2 shared cores): 5000 updates at batch 128 train in 22 min (~3.3 VQ-VAE
-  # updates/s, ~13 prior updates/s) and score 67.3 +- 10.2 (10 episodes); the paper's size (width 512, batch 512)
-  # would need hours per stage here. One evaluation of 10 episodes planned as one batch of 10 envs: up to ~5 min.
-  # What it costs in score is not measured on CPU (the paper-size run does not fit in a session); TAP's paper reports
-  # 63.4 on D4RL's hopper-medium-v2.
+  # `cpu`: ~25-minute runs on 2 CPU cores (one torch thread per run, two runs at a time, evaluation included). The
+  # score study's `fast_cosine` arm (benchmarks/results/tap_ablations/README.md, section 3): cpu_v1's sizes with
+  # sequence_length 15 (= H: steps past the horizon train codes the planner never decodes), dropout 0 (at ~2 epochs
+  # there is nothing to regularise) and a per-stage 5% warm-up and cosine decay of a 6e-4 peak, which buy ~2x the
+  # VQ-VAE updates per second (~6 vs ~3.3) and so 10000 updates in cpu_v1's wall. Measured against cpu_v1, seeds 0 and
+  # 1: halfcheetah medium-replay 56.1 +- 0.8 vs 35.2 +- 8.0, hopper medium-replay 32.6 +- 4.8 vs 29.4 +- 20.9, lower
+  # reconstruction errors on every column. The other datasets are not yet measured with it (the study's next part).
   cpu:
+    extends: cpu_v1
+    default:
+      n_timesteps: 10000      # the prior trains from update 6000 (prior_start 0.6)
+      sequence_length: 15
+      learning_rate: 6.0e-4
+      learning_rate_schedule: cosine
+      warmup: 0.05
+      policy_kwargs:
+        dropout: 0.0
+    # Adroit plans 24 steps ahead, and the windows must cover the horizon.
+    "*/adroit/*": &cpu_adroit_windows
+      sequence_length: 24
+    "D4RL/pen/*": *cpu_adroit_windows
+    "D4RL/door/*": *cpu_adroit_windows
+    "D4RL/hammer/*": *cpu_adroit_windows
+    "D4RL/relocate/*": *cpu_adroit_windows
+
+  # `cpu_v1`: the first cpu profile, kept as it was: the committed cpu sweep's TAP runs, the benchmark model and the
+  # score study's base arm were trained with it. ~30-minute runs on 2 CPU cores (one torch thread per run), measured by
+  # benchmarks/tap_hopper.py on sb3tap/hopper/medium-v0 (load 2-3 on the 2 shared cores): 5000 updates at batch 128
+  # train in 22 min (~3.3 VQ-VAE updates/s, ~13 prior updates/s) and score 67.3 +- 10.2 (10 episodes); the paper's
+  # size (width 512, batch 512) would need hours per stage here. One evaluation of 10 episodes planned as one batch of
+  # 10 envs: up to ~5 min. TAP's paper reports 63.4 on D4RL's hopper-medium-v2.
+  cpu_v1:
     default:
       n_timesteps: 5000
       prior_start: 0.6
@@ -115,11 +140,11 @@ profiles:
     "*/antmaze/*":
       beam_width: 2
 
-  # `sb3-tap quickstart`: the cpu profile shrunk to a few minutes on a low-dimensional task (InvertedPendulum).
+  # `sb3-tap quickstart`: cpu_v1 shrunk to a few minutes on a low-dimensional task (InvertedPendulum).
   # On the quickstart medium dataset (score 46) seeds 0, 1, 2 scored 80, 85, 35 after 1500 updates but 35, 31, 37 after
   # 2000 (and ~38 after 3000-4500): longer training does not help at this size.
   quickstart:
-    extends: cpu
+    extends: cpu_v1
     default:
       n_timesteps: 1500
       batch_size: 64

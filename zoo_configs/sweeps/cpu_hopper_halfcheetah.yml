@@ -21,6 +21,7 @@ datasets:
 algos:
   tap:
     seeds: [0, 1]
+    profile: cpu_v1   # the cpu profile these runs were trained with (tap.yml's cpu is now the score study's faster one)
   iql: {}
   cql: {}
   td3bc: {}
