@@ -139,7 +139,7 @@ def test_ray_sweep_copy_back_and_failed_run(
     assert good.is_complete() and good.checkpoints() and (good.path / "evaluations.npz").is_file()
     args = yaml.safe_load(good.args_file.read_text())
     assert args["run_dir"] == str(good.path.resolve()) and args["config_dir"] is None  # as the driver would write it
-    assert "normalized score" in (sweep.log_folder / "logs" / f"bc_{good.path.name}.log").read_text()
+    assert "last training-time evaluation" in (sweep.log_folder / "logs" / f"bc_{good.path.name}.log").read_text()
     assert not list(sweep.log_folder.glob(".sb3tap-ray-marker-*"))
 
 
