@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from sb3_tap.data.windows import discounted_returns_to_go
 from sb3_tap.tap import TAP
 from sb3_tap.zoo.runs import RunDir
 
@@ -31,13 +32,10 @@ KNOWN_TAIL = 300  # steps before a time-limit cut from which the realised return
 
 
 def discounted_to_go(rewards: np.ndarray, discount: float) -> np.ndarray:
-    """``sum_k discount^k r_(t+k)`` for every t (the episode's own rewards only)."""
-    out = np.zeros(len(rewards))
-    running = 0.0
-    for t in range(len(rewards) - 1, -1, -1):
-        running = rewards[t] + discount * running
-        out[t] = running
-    return out
+    """``sum_k discount^k r_(t+k)`` for every t (the episode's own rewards only; the data layer's values start at the
+    next step's reward)."""
+    rewards = np.asarray(rewards, dtype=np.float64)
+    return rewards + discount * discounted_returns_to_go(rewards, np.array([0, len(rewards)]), discount)
 
 
 def run_episode(model: TAP, env: Any, seed: int) -> dict[str, Any]:

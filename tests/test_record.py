@@ -152,3 +152,13 @@ def test_a_failed_recording_leaves_no_file(
     assert main(["record", "--path", str(run), "--width", "16", "--height", "16"]) == 2
     assert "expected a headless OpenGL backend" in capsys.readouterr().err
     assert not [path for path in run.iterdir() if path.name.startswith("video_")]  # neither the video nor a partial file
+
+
+def test_realised_returns_are_the_discounted_returns_to_go_with_the_penalty() -> None:
+    from sb3_tap.common.video import RecordedEpisode, realised_returns
+
+    episode = RecordedEpisode(frames=[], rewards=[1.0, 2.0, 3.0], terminated=True)
+    expected = [1 + 0.5 * 2 + 0.25 * (3 - 10), 2 + 0.5 * (3 - 10), 3 - 10]
+    np.testing.assert_allclose(realised_returns(episode, 0.5, termination_penalty=-10.0), expected, rtol=1e-6)
+    truncated = RecordedEpisode(frames=[], rewards=[1.0, 2.0, 3.0], terminated=False)  # no penalty without a termination
+    np.testing.assert_allclose(realised_returns(truncated, 0.5, termination_penalty=-10.0), [2.75, 3.5, 3.0], rtol=1e-6)

@@ -24,6 +24,7 @@ import gymnasium as gym
 import numpy as np
 
 from sb3_tap.common.files import atomic_path
+from sb3_tap.data.windows import discounted_returns_to_go
 
 #: MuJoCo's headless backend used unless ``MUJOCO_GL`` is set (EGL: GPU or Mesa's EGL; ``osmesa``: software).
 DEFAULT_GL_BACKEND = "egl"
@@ -155,12 +156,8 @@ def realised_returns(episode: RecordedEpisode, discount: float, termination_pena
     rewards = np.asarray(episode.rewards, dtype=np.float64)
     if episode.terminated and termination_penalty is not None and len(rewards):
         rewards[-1] += termination_penalty
-    realised = np.zeros(len(rewards))
-    running = 0.0
-    for t in range(len(rewards) - 1, -1, -1):
-        running = rewards[t] + discount * running
-        realised[t] = running
-    return realised
+    # the data layer's values start at the next step's reward; the plan's predicted return includes this step's
+    return rewards + discount * discounted_returns_to_go(rewards, np.array([0, len(rewards)]), discount)
 
 
 def plan_panel(episode: RecordedEpisode, realised: np.ndarray, height: int, width: int) -> Iterator[np.ndarray]:
