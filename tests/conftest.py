@@ -105,9 +105,12 @@ def scripted_episodes(
     return episodes
 
 
-@pytest.fixture(scope="session", autouse=True)
+@pytest.fixture(autouse=True)
 def single_torch_thread() -> Iterator[None]:
-    """Tiny test models run fastest on one thread, and torch's thread pool degrades badly on a busy 2-core machine."""
+    """Tiny test models run fastest on one thread, and torch's thread pool degrades badly on a busy 2-core machine.
+
+    Per test, not per session: code under test may set torch's threads itself (``sb3-tap train --threads``, the zoo's
+    evaluate), and the next test starts from one thread again."""
     previous = torch.get_num_threads()
     torch.set_num_threads(1)
     yield

@@ -32,15 +32,6 @@ ALGORITHMS = [BC, IQL, CQL, TD3BC]
 FITTED_LOSS = {IQL: "train/critic_loss", CQL: "train/td_loss", TD3BC: "train/critic_loss"}
 
 
-@pytest.fixture(autouse=True, scope="module")
-def single_thread() -> Iterator[None]:
-    """One intra-op thread: on a few shared cores OpenMP threads spin against other processes (100x slower)."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
-
-
 class RecordingFormat(KVWriter):
     """A logger output that keeps every dump in memory."""
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -19,15 +18,6 @@ D = OBS_DIM + ACT_DIM + 2
 TINY = dict(n_embd=16, n_layer=2, n_head=2, n_bins=12, dropout=0.0, sequence_length=6)
 TINY_TRAIN = dict(n_embd=32, n_layer=2, n_head=2, n_bins=20, sequence_length=4, max_context_transitions=3)
 TINY_PLAN = dict(horizon=4, beam_width=4, expansion=2)
-
-
-@pytest.fixture(autouse=True)
-def single_thread() -> Iterator[None]:
-    """Run on one thread: the models are tiny, and on a shared machine a second OpenMP thread mostly spin-waits."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
 
 
 def make_policy(dtype: torch.dtype = torch.float64, **kwargs) -> TTPolicy:

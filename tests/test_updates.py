@@ -6,8 +6,6 @@ them by ``benchmarks/update_refactor_check.py`` (bit-identical weights, optimize
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-
 import pytest
 import torch
 from torch import nn
@@ -16,14 +14,6 @@ from sb3_tap.baselines import CQL
 from sb3_tap.common.updates import gradient_step
 
 SMALL = {"policy_kwargs": {"net_arch": [16, 16]}, "batch_size": 32, "seed": 0}
-
-
-@pytest.fixture(autouse=True, scope="module")
-def single_thread() -> Iterator[None]:
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
 
 
 def _snapshot(module: nn.Module) -> dict[str, torch.Tensor]:
