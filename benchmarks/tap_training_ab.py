@@ -3,10 +3,11 @@
     python benchmarks/tap_training_ab.py            # reads the runs, writes the table and the losses CSV
 
 Arms are the sweep files in ``zoo_configs/sweeps/tap_training_ab/`` (each writes its runs under
-``benchmarks/results/tap_ablations/training/<arm>/``). The base arm is the committed cpu sweep's TAP runs
-(``benchmarks/results/sweeps/cpu_hopper_halfcheetah``: the same profile, seeds and evaluation); its training losses come
+``benchmarks/results/tap_ablations/training/<arm>/``). The base arm's seeds 0 and 1 are the committed cpu sweep's TAP
+runs (``benchmarks/results/sweeps/cpu_hopper_halfcheetah``: the same profile and evaluation), their training losses
 from the planning study's models (``benchmarks/results/tap_ablations/models``), which are the same command and seeds
-retrained (their scores differ from the sweep's by the evaluation's env seeds only, see the study README).
+retrained (their scores differ from the sweep's by the evaluation's env seeds only, see the study README); its further
+seeds are ``base.yml``'s runs (profile only, no parameters).
 
 The losses are the training logger's values at the end of each stage (each a mean over the last ``log_interval``
 updates, dropout on): the VQ-VAE stage's total loss and the reconstruction error of actions, rewards and values
@@ -93,7 +94,8 @@ def arms() -> dict[str, dict]:
     found = {}
     for path in sorted(ARMS.glob("*.yml")):
         sweep = yaml.safe_load(path.read_text())
-        found[path.stem] = {"datasets": sweep["datasets"], "seeds": sweep["seeds"], "params": sweep["algos"]["tap"]["params"]}
+        params = (sweep["algos"]["tap"] or {}).get("params", {})
+        found[path.stem] = {"datasets": sweep["datasets"], "seeds": sweep["seeds"], "params": params}
     return found
 
 
@@ -110,7 +112,7 @@ def collect() -> list[dict]:
         run = read_run(BASE_SWEEP / f"{slug(dataset)}_seed{seed}", BASE_MODELS / model)
         if run is not None:
             rows.append({"arm": "base", "dataset": dataset, "seed": seed, **run})
-    for arm, spec in arms().items():
+    for arm, spec in arms().items():  # base.yml: the base arm's further seeds
         for seed in spec["seeds"]:
             for dataset in spec["datasets"]:
                 run = read_run(OUT / arm / "tap" / f"{slug(dataset)}_seed{seed}")
@@ -142,7 +144,7 @@ def table(rows: list[dict]) -> str:
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     base_mean = {}
-    for arm in ["base", *spec]:
+    for arm in ["base", *(name for name in spec if name != "base")]:
         for dataset in datasets:
             runs = sorted((r for r in rows if r["arm"] == arm and r["dataset"] == dataset), key=lambda r: r["seed"])
             if not runs:
@@ -171,7 +173,7 @@ def main() -> None:
         )
         writer.writeheader()
         writer.writerows(rows)
-    arm_lines = [f"- `{arm}`: {json.dumps(spec['params'])}" for arm, spec in arms().items()]
+    arm_lines = [f"- `{arm}`: {json.dumps(spec['params'])}" for arm, spec in arms().items() if arm != "base"]
     text = (
         "## TAP training A/B (cpu_v1 profile otherwise; `python benchmarks/tap_training_ab.py` rebuilds this file)\n\n"
         + table(rows)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import builtins
 import csv
+import re
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -15,8 +16,13 @@ import yaml
 from sb3_tap.zoo.__main__ import main
 from sb3_tap.zoo.plots import curves_markdown, find_runs, learning_curves
 from sb3_tap.zoo.runs import RunDir
-from sb3_tap.zoo.sweep import flatten_params, load_sweep
+from sb3_tap.zoo.config import check_hyperparams
+from sb3_tap.zoo.registry import get_algo_class
+from sb3_tap.zoo.sweep import flatten_params, load_sweep, resolve_run, warn_changed_runs
 from sb3_tap.zoo.tables import ResultRow, dataset_labels, markdown_table
+
+REPO = Path(__file__).parent.parent
+SHIPPED_SWEEPS = sorted((REPO / "zoo_configs" / "sweeps").rglob("*.yml"))
 
 TINY_TAP_PARAMS = {
     "n_timesteps": 20,
@@ -245,6 +251,32 @@ def test_labels_and_table_layout() -> None:
     assert table[4] == "| **Mean** | | 65.0 | 55.0 (1/2) |"
     assert "seeds per dataset: BC 1, TAP 0-2." in table[6]  # TAP: 2 seeds on Medium, none on Expert
 
+    # A column with more seeds on some rows marks the cells below its most.
+    rows.append(row("bc", "Medium", 1, 60.0))
+    table = markdown_table(rows, [("Medium", "Hopper"), ("Expert", "Hopper")], ["bc", "tap"]).splitlines()
+    assert table[2] == "| Medium | Hopper | 50.0 ± 10.0 | **55.0 ± 5.0** |"
+    assert table[3] == "| Expert | Hopper | **90.0** (1 seed) | — |"
+
+
+def test_dataset_seeds_apply_to_algorithms_without_their_own(tmp_path: Path, tiny_dataset_id: str) -> None:
+    expert = {"ids": [tiny_dataset_id], "label": "More", "seeds": [0, 1, 2]}
+    sweep_file = write_sweep(tmp_path / "sweep.yml", [tiny_dataset_id, expert], {"bc": {}, "tap": {"seeds": [5]}}, seeds=[0])
+    sweep = load_sweep(sweep_file)
+    seeds = {(run.algo, run.dataset.label): [] for run in sweep.runs}
+    for run in sweep.runs:
+        seeds[(run.algo, run.dataset.label)].append(run.seed)
+    # bc: the file's seeds on the first row, the row's own on the second; tap's own seeds win on both rows
+    assert seeds == {("bc", "Tiny"): [0], ("bc", "More"): [0, 1, 2], ("tap", "Tiny"): [5], ("tap", "More"): [5]}
+    # first seeds first: every row's seed-0 runs before the second row's extra seeds
+    assert [(run.algo, run.seed) for run in sweep.runs][-2:] == [("bc", 1), ("bc", 2)]
+
+
+def test_bad_dataset_seeds_are_refused(tmp_path: Path, tiny_dataset_id: str, capsys: pytest.CaptureFixture[str]) -> None:
+    path = write_sweep(tmp_path / "sweep.yml", [{"ids": [tiny_dataset_id], "seeds": ["a"]}], {"bc": {}})
+    assert f"seeds of datasets of {path} ({tiny_dataset_id}) must be an integer or a list of integers" in bad_sweep(
+        capsys, path
+    )
+
 
 def test_flatten_params_round_trip() -> None:
     from sb3_tap.zoo.config import parse_params
@@ -266,3 +298,21 @@ def test_sweep_and_algo_params_merge_key_by_key(tiny_dataset_id: str, tmp_path: 
     runs = {run.algo: run for run in load_sweep(path).runs}
     assert runs["bc"].params == {"n_timesteps": 5, "policy_kwargs": {"activation_fn": "tanh", "net_arch": [8]}}
     assert runs["iql"].params == {"n_timesteps": 5, "policy_kwargs": {"activation_fn": "tanh"}}
+
+
+@pytest.mark.parametrize("path", SHIPPED_SWEEPS, ids=lambda path: str(path.relative_to(REPO / "zoo_configs")))
+def test_shipped_sweeps_load_and_their_finished_runs_match_the_files(
+    path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Every sweep file parses, every run's hyper-parameters pass the algorithm's checks, and every committed finished
+    run was trained with what the files now give it (so a table never mixes settings silently). A file whose documented
+    command passes ``--conf-dir`` (a tuned profile) is checked with that folder."""
+    monkeypatch.chdir(REPO)  # log folders are relative to the repository root
+    conf_dir = re.search(r"--conf-dir\s+(\S+)", path.read_text())
+    config_dir = conf_dir.group(1) if conf_dir else None
+    sweep = load_sweep(path)
+    assert sweep.runs
+    for run in sweep.runs:
+        hyperparams, sources = resolve_run(run, config_dir)
+        check_hyperparams(get_algo_class(run.algo), hyperparams, sources)
+    assert warn_changed_runs(sweep, config_dir) == []

@@ -11,9 +11,14 @@ Sweep file::
       - sb3tap/hopper/medium-v0
       - [sb3tap/hopper/medium-v0, sb3tap/hopper/expert-v0]     # combined: Medium-Expert
       - {ids: [sb3tap/hopper/expert-v0], label: Expert, environment: Hopper}   # explicit labels
+      - {ids: [sb3tap/hopper/medium-replay-v0], seeds: [0, 1, 2]}   # this row's seeds (algorithms without seeds:)
     algos:                                # table columns, in order
       bc: {}
       tap: {seeds: [0, 1], params: {beam_width: 16}, profile: cpu}
+
+A run's seeds are its algorithm's ``seeds:`` when given, else its dataset entry's ``seeds:``, else the file's: so a
+table can give some rows more seeds for every algorithm that does not set its own (``markdown_table`` marks cells with
+fewer seeds than their column's most).
 
 Everything is checked before the first run starts (algorithms, datasets, every run's hyper-parameters). Runs whose
 ``result.json`` exists are skipped; unfinished ones resume from their checkpoints (see :mod:`sb3_tap.zoo.train`), so an
@@ -55,6 +60,7 @@ class SweepDataset:
     ids: list[str]
     label: str
     environment: str
+    seeds: list[int] | None = None  # the row's own seeds, for algorithms without seeds: of their own
 
 
 @dataclass
@@ -114,14 +120,18 @@ def _dataset(entry: Any, where: str) -> SweepDataset:
         ids = list(entry)
         labels = dataset_labels(ids)
     elif isinstance(entry, dict) and "ids" in entry:
-        _unknown_keys(entry, {"ids", "label", "environment"}, where)
+        _unknown_keys(entry, {"ids", "label", "environment", "seeds"}, where)
         ids = [entry["ids"]] if isinstance(entry["ids"], str) else entry["ids"]
         if not isinstance(ids, list) or not ids or not all(isinstance(item, str) for item in ids):
             raise ZooError(f"{where}: ids must be a dataset id or a non-empty list of ids, got {entry['ids']!r}")
         default = dataset_labels(ids)
         labels = (str(entry.get("label", default[0])), str(entry.get("environment", default[1])))
+        if "seeds" in entry:
+            return SweepDataset(ids, *labels, seeds=_seeds(entry["seeds"], f"{where} ({'+'.join(ids)})"))
     else:
-        raise ZooError(f"{where}: a dataset entry is an id, a list of ids or {{ids: [...], label: ...}}, got {entry!r}")
+        raise ZooError(
+            f"{where}: a dataset entry is an id, a list of ids or {{ids: [...], label: ..., seeds: [...]}}, got {entry!r}"
+        )
     return SweepDataset(ids, *labels)
 
 
@@ -206,9 +216,10 @@ def load_sweep(path: str | Path, log_folder: str | None = None) -> Sweep:
         _unknown_keys(spec, ALGO_KEYS, f"algos.{raw_name} of {path}")
         sweep.algos.append(algo)
         algo_params = deep_merge(params, check_mapping(spec.get("params"), f"algos.{raw_name}.params of {path}"))
-        seeds = _seeds(spec["seeds"], f"algos.{raw_name}") if "seeds" in spec else default_seeds
+        algo_seeds = _seeds(spec["seeds"], f"algos.{raw_name}") if "seeds" in spec else None
         profile = spec.get("profile", data.get("profile"))
         for dataset_index, dataset in enumerate(datasets):
+            seeds = algo_seeds or dataset.seeds or default_seeds
             for seed_rank, seed in enumerate(seeds):
                 run_dir = folder / algo / f"{dataset_slug(dataset.ids)}_seed{seed}"
                 sweep.runs.append(SweepRun(algo, dataset, seed, profile, algo_params, run_dir))

@@ -224,11 +224,20 @@ def markdown_table(
     lines = [f"## {title}", ""] if title else []
     lines.append("| Dataset | Environment | " + " | ".join(display_name(algo) for algo in algos) + " |")
     lines.append("|---|---|" + "---|" * len(algos))
+    # A column whose cells hold different numbers of seeds marks the cells below its most, so a one-seed figure is
+    # not read as a mean over as many seeds as its neighbours.
+    most_seeds = {algo: max((len(cells.get((d, e, algo), [])) for d, e in datasets), default=0) for algo in algos}
     for dataset, environment in datasets:
         row = {algo: cells.get((dataset, environment, algo)) for algo in algos}
         means = {algo: _mean_se(values)[0] for algo, values in row.items() if values}
         best = max(means.values()) if means else None
-        row_cells = [score_cell(row[algo], best is not None and means.get(algo) == best) for algo in algos]
+        row_cells = []
+        for algo in algos:
+            text = score_cell(row[algo], best is not None and means.get(algo) == best)
+            seeds = len(row[algo] or [])
+            if 0 < seeds < most_seeds[algo]:
+                text += f" ({seeds} seed{'s' if seeds > 1 else ''})"
+            row_cells.append(text)
         lines.append(f"| {dataset} | {environment} | " + " | ".join(row_cells) + " |")
     mean_cells = []
     for algo in algos:
