@@ -83,9 +83,11 @@ profiles:
   # score study's `fast_cosine` arm (benchmarks/results/tap_ablations/README.md, section 3): cpu_v1's sizes with
   # sequence_length 15 (= H: steps past the horizon train codes the planner never decodes), dropout 0 (at ~2 epochs
   # there is nothing to regularise) and a per-stage 5% warm-up and cosine decay of a 6e-4 peak, which buy ~2x the
-  # VQ-VAE updates per second (~6 vs ~3.3) and so 10000 updates in cpu_v1's wall. Measured against cpu_v1, seeds 0 and
-  # 1: halfcheetah medium-replay 56.1 +- 0.8 vs 35.2 +- 8.0, hopper medium-replay 32.6 +- 4.8 vs 29.4 +- 20.9, lower
-  # reconstruction errors on every column. The other datasets are not yet measured with it (the study's next part).
+  # VQ-VAE updates per second (~6 vs ~3.3) and so 10000 updates in cpu_v1's wall. Measured against cpu_v1, 3 seeds
+  # each: halfcheetah medium-replay 53.7 +- 2.5 vs 40.1 +- 6.8, hopper medium-replay 34.3 +- 3.3 vs 38.5 +- 15.2, lower
+  # reconstruction errors on every column; the rerun sweep (zoo_configs/sweeps/cpu_hopper_halfcheetah_ant.yml, seed 0
+  # so far, against cpu_v1's 2 seeds): hopper medium-expert 74.0 vs 32.5, expert 80.7 vs 56.2, halfcheetah
+  # medium-expert 87.1 vs 51.9, medium 58.7 vs 54.2, but hopper medium 31.8 vs 67.7 (the study README, section 4).
   cpu:
     extends: cpu_v1
     default:
