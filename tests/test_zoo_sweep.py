@@ -14,10 +14,10 @@ import pytest
 import yaml
 
 from sb3_tap.zoo.__main__ import main
-from sb3_tap.zoo.plots import curves_markdown, find_runs, learning_curves
-from sb3_tap.zoo.runs import RunDir
 from sb3_tap.zoo.config import check_hyperparams
+from sb3_tap.zoo.plots import curves_markdown, find_runs, learning_curves
 from sb3_tap.zoo.registry import get_algo_class
+from sb3_tap.zoo.runs import RunDir
 from sb3_tap.zoo.sweep import flatten_params, load_sweep, resolve_run, warn_changed_runs
 from sb3_tap.zoo.tables import ResultRow, dataset_labels, markdown_table
 
