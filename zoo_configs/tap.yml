@@ -87,7 +87,7 @@ profiles:
   # each: halfcheetah medium-replay 53.7 +- 2.5 vs 40.1 +- 6.8, hopper medium-replay 34.3 +- 3.3 vs 38.5 +- 15.2, lower
   # reconstruction errors on every column; the rerun sweep (zoo_configs/sweeps/cpu_hopper_halfcheetah_ant.yml, seed 0
   # so far, against cpu_v1's 2 seeds): hopper medium-expert 74.0 vs 32.5, expert 80.7 vs 56.2, halfcheetah
-  # medium-expert 87.1 vs 51.9, medium 58.7 vs 54.2, but hopper medium 31.8 vs 67.7 (the study README, section 4).
+  # medium-expert 87.1 vs 51.9, medium 58.7 vs 54.2, but hopper medium 37.6 vs 67.7 (2 seeds; study README, section 4).
   cpu:
     extends: cpu_v1
     default:
