@@ -113,6 +113,7 @@ def _seeds(value: Any, where: str) -> list[int]:
 
 
 def _dataset(entry: Any, where: str) -> SweepDataset:
+    seeds = None
     if isinstance(entry, str):
         ids = [entry]
         labels = dataset_labels(ids)
@@ -127,12 +128,12 @@ def _dataset(entry: Any, where: str) -> SweepDataset:
         default = dataset_labels(ids)
         labels = (str(entry.get("label", default[0])), str(entry.get("environment", default[1])))
         if "seeds" in entry:
-            return SweepDataset(ids, *labels, seeds=_seeds(entry["seeds"], f"{where} ({'+'.join(ids)})"))
+            seeds = _seeds(entry["seeds"], f"{where} ({'+'.join(ids)})")
     else:
         raise ZooError(
             f"{where}: a dataset entry is an id, a list of ids or {{ids: [...], label: ..., seeds: [...]}}, got {entry!r}"
         )
-    return SweepDataset(ids, *labels)
+    return SweepDataset(ids, *labels, seeds=seeds)
 
 
 def _algo_specs(field: Any, where: str) -> dict[str, Any]:

@@ -198,9 +198,14 @@ def score_cell(values: Sequence[float] | None, bold: bool = False) -> str:
     return f"**{text}**" if bold else text
 
 
+def _column_seeds(cells: dict[tuple[str, str, str], list[float]], datasets: Sequence[tuple[str, str]], algo: str) -> list[int]:
+    """How many seeds each of the algorithm's cells holds, row by row."""
+    return [len(cells.get((dataset, environment, algo), [])) for dataset, environment in datasets]
+
+
 def _seed_counts(cells: dict[tuple[str, str, str], list[float]], datasets: Sequence[tuple[str, str]], algo: str) -> str:
     """How many seeds the algorithm's cells hold: ``2``, or ``1-2`` when the datasets differ."""
-    counts = [len(cells.get((dataset, environment, algo), [])) for dataset, environment in datasets]
+    counts = _column_seeds(cells, datasets, algo)
     low, high = min(counts, default=0), max(counts, default=0)
     return str(high) if low == high else f"{low}-{high}"
 
@@ -226,7 +231,7 @@ def markdown_table(
     lines.append("|---|---|" + "---|" * len(algos))
     # A column whose cells hold different numbers of seeds marks the cells below its most, so a one-seed figure is
     # not read as a mean over as many seeds as its neighbours.
-    most_seeds = {algo: max((len(cells.get((d, e, algo), [])) for d, e in datasets), default=0) for algo in algos}
+    most_seeds = {algo: max(_column_seeds(cells, datasets, algo), default=0) for algo in algos}
     for dataset, environment in datasets:
         row = {algo: cells.get((dataset, environment, algo)) for algo in algos}
         means = {algo: _mean_se(values)[0] for algo, values in row.items() if values}
