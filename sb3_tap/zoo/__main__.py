@@ -221,6 +221,10 @@ def _add_sweep(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--log-folder", help="override the sweep's log_folder")
     parser.add_argument("--report-only", action="store_true", help="only rebuild results.csv / table.md from finished runs")
     parser.add_argument("--dry-run", action="store_true", help="check the file and list the runs without training")
+    parser.add_argument(
+        "--replan", action="store_true",
+        help="first re-evaluate (no retraining) the finished runs whose only changed settings are planning settings",
+    )  # fmt: skip
     _add_flags(parser, "--conf-dir", "--device")
     _add_flag(
         parser, "--backend",
@@ -251,6 +255,7 @@ def _run_sweep(args: argparse.Namespace, argv: Sequence[str]) -> int:
         backend=args.backend,
         address=args.address,
         copy_back=args.copy_back,
+        replan=args.replan,
     )
     return failed_status(len(failures))
 

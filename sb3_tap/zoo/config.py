@@ -131,13 +131,15 @@ def load_yaml(path: str | Path) -> Any:
 
 
 def dump_yaml(data: Any, path: str | Path) -> None:
-    """Write ``data`` as block-style YAML (keys in insertion order).
+    """Write ``data`` as block-style YAML (keys in insertion order), through a temporary file: an interruption leaves
+    the old file or the new one, never half of it.
 
     :param data: plain data (dicts, lists, numbers, strings)
     :param path: file path
     """
-    with open(path, "w") as handle:
-        yaml.safe_dump(data, handle, sort_keys=False, default_flow_style=False)
+    from sb3_tap.common.files import write_text_atomically
+
+    write_text_atomically(path, yaml.safe_dump(data, sort_keys=False, default_flow_style=False))
 
 
 # --------------------------------------------------------------------------------------------------------------------

@@ -276,6 +276,7 @@ def warn_changed_runs(sweep: Sweep, config_dir: str | None = None) -> list[str]:
     :param sweep: the parsed sweep
     :param config_dir: folder of the algorithms' YAML files
     """
+    from sb3_tap.zoo.replan import planning_changes
     from sb3_tap.zoo.train import changed_settings
 
     warnings = []
@@ -283,15 +284,43 @@ def warn_changed_runs(sweep: Sweep, config_dir: str | None = None) -> list[str]:
         directory = RunDir(run.run_dir)
         if not directory.is_complete() or not directory.config_file.is_file():
             continue
-        changed = changed_settings(directory.config(), resolve_run(run, config_dir)[0])
+        saved, current = directory.config(), resolve_run(run, config_dir)[0]
+        changed = changed_settings(saved, current)
         if changed:
+            remedy = (
+                "--replan re-evaluates it with the new planning settings, no retraining"
+                if planning_changes(run.algo, saved, current)
+                else f"delete {run.run_dir} to train it again"
+            )
             warnings.append(
                 f"warning: finished run {run.title} was trained with other values of {', '.join(changed)} than the "
-                f"files now give (its result is kept; delete {run.run_dir} to train it again)"
+                f"files now give (its result is kept; {remedy})"
             )
     for line in warnings:
         print(line, file=sys.stderr)
     return warnings
+
+
+def replan_runs(sweep: Sweep, config_dir: str | None = None, device: str = "auto") -> list[str]:
+    """Re-evaluate, without retraining, the finished runs whose only changes are planning settings (one after the
+    other, on this machine; see :mod:`sb3_tap.zoo.replan`); returns the titles of the runs replanned.
+
+    :param sweep: the parsed sweep
+    :param config_dir: folder of the algorithms' YAML files
+    :param device: torch device of the evaluations
+    """
+    from sb3_tap.zoo.replan import planning_changes, replan_run
+
+    replanned = []
+    for run in sweep.runs:
+        directory = RunDir(run.run_dir)
+        if not directory.is_complete() or not directory.config_file.is_file():
+            continue
+        current = resolve_run(run, config_dir)[0]
+        if planning_changes(run.algo, directory.config(), current):
+            replan_run(run.run_dir, current, device=device)
+            replanned.append(run.title)
+    return replanned
 
 
 def collect_rows(sweep: Sweep) -> list[ResultRow]:
@@ -398,6 +427,22 @@ def _run_parallel(sweep: Sweep, pending: list[SweepRun], jobs: int, config_dir: 
 BACKENDS = ("local", "ray")
 
 
+def _check_options(jobs: int | None, backend: str, address: str | None, copy_back: bool, replan: bool, no_runs: bool) -> None:
+    """Refuse options that do not go together (before anything is read or run)."""
+    if backend not in BACKENDS:
+        raise ZooError(f"--backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if jobs is not None and jobs < 1:
+        raise ZooError(f"--jobs must be >= 1, got {jobs}")
+    if backend == "local" and (address is not None or copy_back):
+        raise ZooError("--address and --copy-back are options of --backend ray")
+    if replan and no_runs:
+        raise ZooError("--replan re-evaluates runs: expected it without --report-only and --dry-run")
+    if backend == "ray" and not no_runs:
+        from sb3_tap.zoo.extras import require
+
+        require("ray")  # before the sweep file's checks: a missing extra is the first thing to say
+
+
 def run_sweep(
     path: str | Path,
     jobs: int | None = None,
@@ -409,6 +454,7 @@ def run_sweep(
     backend: str = "local",
     address: str | None = None,
     copy_back: bool = False,
+    replan: bool = False,
 ) -> list[str]:
     """Run (or resume) a sweep and write its report; returns the failed runs (an empty list when all finished).
 
@@ -425,20 +471,16 @@ def run_sweep(
     :param address: Ray backend: the cluster (None: start a local instance; ``auto``; ``ray://HOST:PORT``)
     :param copy_back: Ray backend: train in a temporary folder on the worker and copy the run directory back (for a
         log folder that is not on a shared filesystem)
+    :param replan: first re-evaluate (on this machine, no retraining) the finished runs whose only changes are
+        planning settings (:func:`replan_runs`)
     """
-    if backend not in BACKENDS:
-        raise ZooError(f"--backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
-    if jobs is not None and jobs < 1:
-        raise ZooError(f"--jobs must be >= 1, got {jobs}")
-    if backend == "local" and (address is not None or copy_back):
-        raise ZooError("--address and --copy-back are options of --backend ray")
-    if backend == "ray" and not (report_only or dry_run):
-        from sb3_tap.zoo.extras import require
-
-        require("ray")  # before the checks: a missing extra is the first thing to say
+    _check_options(jobs, backend, address, copy_back, replan, report_only or dry_run)
     sweep = load_sweep(path, log_folder)
     if not report_only:
         check_sweep(sweep, config_dir)
+    if replan:
+        replanned = replan_runs(sweep, config_dir, device)
+        print(f"sweep {sweep.name}: {len(replanned)} finished runs replanned")
     warn_changed_runs(sweep, config_dir)
     pending = [run for run in sweep.runs if not RunDir(run.run_dir).is_complete()]
     if dry_run or report_only:

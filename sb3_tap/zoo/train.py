@@ -257,6 +257,15 @@ def plan_run(options: TrainOptions) -> _Plan:
     return plan
 
 
+def write_config(run: RunDir, hyperparams: dict[str, Any]) -> None:
+    """Write a run's resolved hyper-parameters (``config.yml``).
+
+    :param run: the run directory
+    :param hyperparams: its resolved hyper-parameters
+    """
+    dump_yaml(_plain(hyperparams), run.config_file)
+
+
 def _write_run_files(plan: _Plan, options: TrainOptions) -> None:
     run = plan.run
     run.path.mkdir(parents=True, exist_ok=True)
@@ -269,7 +278,7 @@ def _write_run_files(plan: _Plan, options: TrainOptions) -> None:
             **{k: v for k, v in asdict(options).items() if k not in ("algo", "datasets", "seed", "command")},
         }
         dump_yaml(_plain(args), run.args_file)
-        dump_yaml(_plain(plan.hyperparams), run.config_file)
+        write_config(run, plan.hyperparams)
     command = options.command or shlex.join([os.path.basename(sys.argv[0]), *sys.argv[1:]])
     with open(run.path / "command.txt", "a") as handle:
         handle.write(command + "\n")
@@ -305,17 +314,13 @@ def _build_model(plan: _Plan, options: TrainOptions, tensorboard_log: str) -> An
 
 def _callbacks(plan: _Plan, model: Any, options: TrainOptions) -> tuple[list[Any], Any]:
     from sb3_tap.common.callbacks import NormalizedScoreEvalCallback, ResumableCheckpointCallback
-    from sb3_tap.zoo.envs import make_eval_vec_env
 
     hp = plan.hyperparams
     callbacks: list[Any] = []
     evaluation = None
     if hp["eval_episodes"] and hp["eval_episodes"] > 0:
-        # More envs than episodes would only step envs whose episodes are never counted.
-        n_envs = min(int(hp["n_envs"]), int(hp["eval_episodes"]))
-        eval_env = make_eval_vec_env(plan.datasets, n_envs, hp["env_wrapper"], seed=plan.seed + EVAL_SEED_OFFSET)
         evaluation = NormalizedScoreEvalCallback(
-            eval_env,
+            training_eval_env(plan.datasets, hp, plan.seed),
             dataset_ids=plan.datasets,
             n_eval_episodes=hp["eval_episodes"],
             eval_freq=hp["eval_freq"] or 0,
@@ -340,10 +345,47 @@ def _callbacks(plan: _Plan, model: Any, options: TrainOptions) -> tuple[list[Any
     return callbacks, evaluation
 
 
-def _result(plan: _Plan, model: Any, evaluation: Any, wall: float, updates: int) -> dict[str, Any]:
+def training_eval_env(datasets: list[str], hyperparams: dict[str, Any], seed: int) -> Any:
+    """The VecEnv of a run's training-time evaluations (its ``n_envs``, ``env_wrapper``, seeds from
+    ``seed + EVAL_SEED_OFFSET``); a run's final evaluation is redone on a fresh one (:mod:`sb3_tap.zoo.replan`).
+
+    :param datasets: the run's datasets
+    :param hyperparams: the run's resolved hyper-parameters (``eval_episodes`` > 0)
+    :param seed: the run's seed
+    """
+    from sb3_tap.zoo.envs import make_eval_vec_env
+
+    # More envs than episodes would only step envs whose episodes are never counted.
+    n_envs = min(int(hyperparams["n_envs"]), int(hyperparams["eval_episodes"]))
+    return make_eval_vec_env(datasets, n_envs, hyperparams["env_wrapper"], seed=seed + EVAL_SEED_OFFSET)
+
+
+def final_evaluation(timesteps: int, returns: list[float], lengths: list[int], scores: list[float] | None) -> dict[str, Any]:
+    """The ``final`` entry of ``result.json``: one evaluation's episodes summarised.
+
+    :param timesteps: the update the evaluated model reached
+    :param returns: episode returns
+    :param lengths: episode lengths
+    :param scores: normalised episode scores (None without reference scores)
+    """
     import numpy as np
 
     from sb3_tap.common.callbacks import standard_error
+
+    final: dict[str, Any] = {
+        "timesteps": int(timesteps),
+        "episodes": len(returns),
+        "mean_return": float(np.mean(returns)),
+        "return_se": standard_error(returns),
+        "mean_ep_length": float(np.mean(lengths)),
+    }
+    if scores is not None:
+        final.update(normalized_score=float(np.mean(scores)), normalized_score_se=standard_error(scores))
+    return final
+
+
+def _result(plan: _Plan, model: Any, evaluation: Any, wall: float, updates: int) -> dict[str, Any]:
+    import numpy as np
 
     result: dict[str, Any] = {
         "algo": plan.algo,
@@ -356,17 +398,11 @@ def _result(plan: _Plan, model: Any, evaluation: Any, wall: float, updates: int)
         "completed_at": time.strftime("%Y-%m-%d %H:%M:%S"),
     }
     if evaluation is not None and evaluation.evaluations_results:
-        returns = evaluation.evaluations_results[-1]
-        final: dict[str, Any] = {
-            "timesteps": int(evaluation.evaluations_timesteps[-1]),
-            "episodes": len(returns),
-            "mean_return": float(np.mean(returns)),
-            "return_se": standard_error(returns),
-            "mean_ep_length": float(np.mean(evaluation.evaluations_length[-1])),
-        }
+        scores = evaluation.evaluations_scores[-1] if evaluation.evaluations_scores else None
+        final = final_evaluation(
+            evaluation.evaluations_timesteps[-1], evaluation.evaluations_results[-1], evaluation.evaluations_length[-1], scores
+        )
         if evaluation.evaluations_scores:
-            scores = evaluation.evaluations_scores[-1]
-            final.update(normalized_score=float(np.mean(scores)), normalized_score_se=standard_error(scores))
             means = [float(np.mean(s)) for s in evaluation.evaluations_scores]
             best = int(np.argmax(means))
             result["best"] = {"timesteps": int(evaluation.evaluations_timesteps[best]), "normalized_score": means[best]}

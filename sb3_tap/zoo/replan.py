@@ -1,0 +1,153 @@
+"""Re-evaluate a finished run whose only changes are planning settings (``sb3-tap sweep --replan``): no retraining.
+
+How a planner (TAP, TT) plans -- its beam width, its OOD rule, ... -- does not enter its training, so a finished run
+whose ``config.yml`` differs from what the YAML files now give it only in planning settings (the algorithm's
+``planning_settings``) needs its final evaluation again, not its training. Replanning loads the run's final model,
+changes those settings (``set_planning``), repeats the final evaluation (as many episodes, on as many envs, from the
+same env seeds as training's evaluations: :func:`~sb3_tap.zoo.train.training_eval_env`) and rewrites, in this order,
+the final model (it keeps the new settings), ``result.json`` (the new ``final``, the replaced entries under
+``replanned``) and ``config.yml``. An interruption in between leaves a run that the next ``--replan`` finishes.
+
+The redone evaluation draws the same episodes as training's when that was the run's only evaluation (``eval_freq: 0``,
+as in the cpu profiles; a test checks it). After earlier evaluations the envs' reset streams had moved on, so it draws
+other episodes from the same seeds. The earlier training-time evaluations (``evaluations.npz``, ``best_model.zip``,
+the tensorboard curve) keep the settings they were made with, so ``best`` moves under ``replanned`` too.
+"""
+
+from __future__ import annotations
+
+import inspect
+import time
+from pathlib import Path
+from typing import Any
+
+from sb3_tap.zoo.errors import ZooError
+from sb3_tap.zoo.registry import canonical_algo, get_algo_class
+from sb3_tap.zoo.runs import RunDir
+
+
+def planning_changes(algo: str, saved: dict[str, Any], current: dict[str, Any]) -> list[str] | None:
+    """The settings that differ between a run's ``config.yml`` and what the files now give it, when all of them are
+    planning settings of ``algo`` ([] when nothing differs); None when any other setting differs.
+
+    :param algo: the run's algorithm
+    :param saved: the run's ``config.yml``
+    :param current: the hyper-parameters the files now resolve to
+    """
+    from sb3_tap.zoo.train import changed_settings
+
+    changed = changed_settings(saved, current)
+    planning = set(get_algo_class(canonical_algo(algo)).planning_settings)
+    return changed if set(changed) <= planning else None
+
+
+def _new_value(cls: type, name: str, hyperparams: dict[str, Any]) -> Any:
+    """The value of a planning setting in ``hyperparams``; for one they do not set, the constructor's default."""
+    if name in hyperparams:
+        return hyperparams[name]
+    parameter = inspect.signature(cls.__init__).parameters.get(name)
+    if parameter is None or parameter.default is inspect.Parameter.empty:
+        raise ZooError(
+            f"planning setting {name} was removed from the files and {cls.__name__}() has no default for it: expected "
+            f"a value to replan with; set {name} in the YAML file"
+        )
+    return parameter.default
+
+
+def redo_final_evaluation(run: RunDir, model: Any, hyperparams: dict[str, Any]) -> dict[str, Any]:
+    """A run's final evaluation done again with ``model``: its ``final`` entry of ``result.json``.
+
+    :param run: the run directory (its ``args.yml`` gives the datasets and the seed)
+    :param model: the agent to evaluate (the run's final model, its planning settings possibly changed)
+    :param hyperparams: the run's hyper-parameters (``eval_episodes``, ``n_envs``, ``env_wrapper``,
+        ``eval_deterministic``)
+    """
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    from sb3_tap.data.scores import normalize_returns
+    from sb3_tap.zoo.evaluate import reference_scores_of
+    from sb3_tap.zoo.train import final_evaluation, training_eval_env
+
+    args = run.args()
+    datasets = list(args["datasets"])
+    returns, lengths = evaluate_policy(
+        model,
+        training_eval_env(datasets, hyperparams, int(args["seed"])),
+        n_eval_episodes=int(hyperparams["eval_episodes"]),
+        deterministic=bool(hyperparams["eval_deterministic"]),
+        return_episode_rewards=True,
+        warn=False,
+    )
+    assert isinstance(returns, list) and isinstance(lengths, list)
+    references = reference_scores_of(model, datasets)
+    scores = normalize_returns(returns, references).tolist() if references is not None else None
+    return final_evaluation(model.num_timesteps, returns, lengths, scores)
+
+
+def replan_run(
+    path: str | Path, hyperparams: dict[str, Any], device: str = "auto", allow_pickle: bool = False, verbose: int = 1
+) -> dict[str, Any]:
+    """Redo a finished run's final evaluation with the planning settings ``hyperparams`` gives; returns its new result.
+
+    :param path: the finished run's directory
+    :param hyperparams: what the files now resolve the run's hyper-parameters to (see
+        :func:`sb3_tap.zoo.sweep.resolve_run`); they may differ from its ``config.yml`` in planning settings only
+    :param device: torch device of the evaluation
+    :param allow_pickle: load a final model saved in SB3's pickling format (runs code from the file)
+    :param verbose: print what is replanned and the new score
+    :raises ZooError: for a run that is not finished, that changed in other settings too, or that has no final
+        evaluation to redo (``eval_episodes: 0``); nothing is written then
+    """
+    from sb3_tap.common.callbacks import save_atomically
+    from sb3_tap.common.files import write_json_atomically
+    from sb3_tap.zoo.evaluate import load_run_model
+    from sb3_tap.zoo.train import write_config
+
+    run = RunDir(Path(path)).require_run()
+    result = run.result()
+    if result is None:
+        raise ZooError(f"{run.path} is not finished (no result.json): expected a finished run to replan")
+    saved = run.config()
+    algo = canonical_algo(str(run.args()["algo"]))
+    changed = planning_changes(algo, saved, hyperparams)
+    if changed is None:
+        from sb3_tap.zoo.train import changed_settings
+
+        raise ZooError(
+            f"{run.path}: {', '.join(changed_settings(saved, hyperparams))} changed, expected planning settings only "
+            f"({', '.join(get_algo_class(algo).planning_settings) or f'{algo} has none'}); delete the run to train it again"
+        )
+    if not changed:
+        return result
+    if not hyperparams.get("eval_episodes"):
+        raise ZooError(f"{run.path}: eval_episodes is {hyperparams.get('eval_episodes')!r}: no final evaluation to redo")
+    cls = get_algo_class(algo)
+    values = {name: _new_value(cls, name, hyperparams) for name in changed}
+    before = {name: _new_value(cls, name, saved) for name in changed}
+    model, model_file, _ = load_run_model(run, "final", device, allow_pickle)
+    try:
+        model.set_planning(**values)
+    except ValueError as error:
+        raise ZooError(f"{run.path}: cannot plan with {values}: {error}") from error
+    if verbose:
+        print(f"{run.path}: replanning with {', '.join(f'{k}={v!r}' for k, v in values.items())} (no retraining)")
+    start = time.perf_counter()
+    final = redo_final_evaluation(run, model, hyperparams)
+    previous = {key: result.pop(key) for key in ("final", "best") if key in result}
+    result["final"] = final
+    result["replanned"] = {
+        "settings": {name: {"from": before[name], "to": value} for name, value in values.items()},
+        "replaced": previous,
+        "wall_s": round(time.perf_counter() - start, 2),
+        "at": time.strftime("%Y-%m-%d %H:%M:%S"),
+        **({"earlier": result["replanned"]} if "replanned" in result else {}),
+    }
+    save_atomically(model, model_file)
+    write_json_atomically(run.result_file, result)
+    # Last: until config.yml says so, the run still counts as changed and the next --replan redoes it.
+    write_config(run, hyperparams)
+    if verbose and "normalized_score" in final:
+        score = previous.get("final", {}).get("normalized_score")
+        was = f" (was {score:.1f})" if score is not None else ""
+        print(f"  normalised score {final['normalized_score']:.1f}{was}")
+    return result
