@@ -249,7 +249,7 @@ def test_labels_and_table_layout() -> None:
     assert table[2] == "| Medium | Hopper | 40.0 | **55.0 ± 5.0** |"
     assert table[3] == "| Expert | Hopper | **90.0** | — |"
     assert table[4] == "| **Mean** | | 65.0 | 55.0 (1/2) |"
-    assert "seeds per dataset: BC 1, TAP 0-2." in table[6]  # TAP: 2 seeds on Medium, none on Expert
+    assert "finished seeds per dataset: BC 1, TAP 0 to 2." in table[6]  # TAP: 2 seeds on Medium, none on Expert
 
     # A column with more seeds on some rows marks the cells below its most.
     rows.append(row("bc", "Medium", 1, 60.0))

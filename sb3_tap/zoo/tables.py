@@ -204,10 +204,11 @@ def _column_seeds(cells: dict[tuple[str, str, str], list[float]], datasets: Sequ
 
 
 def _seed_counts(cells: dict[tuple[str, str, str], list[float]], datasets: Sequence[tuple[str, str]], algo: str) -> str:
-    """How many seeds the algorithm's cells hold: ``2``, or ``1-2`` when the datasets differ."""
+    """How many seeds the algorithm's cells hold: ``2``, or ``1 to 2`` when the datasets differ (a range of counts,
+    not of seed numbers)."""
     counts = _column_seeds(cells, datasets, algo)
     low, high = min(counts, default=0), max(counts, default=0)
-    return str(high) if low == high else f"{low}-{high}"
+    return str(high) if low == high else f"{low} to {high}"
 
 
 def markdown_table(
@@ -260,7 +261,7 @@ def markdown_table(
     lines.append("")
     lines.append(
         "D4RL normalised score (x100) of the final evaluation; mean ± standard error over seeds (mean only for one seed); "
-        "seeds per dataset: "
+        "finished seeds per dataset: "
         + ", ".join(f"{display_name(algo)} {_seed_counts(cells, datasets, algo)}" for algo in algos)
         + "."
     )
