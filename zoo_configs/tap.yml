@@ -105,6 +105,14 @@ profiles:
     "D4RL/door/*": *cpu_adroit_windows
     "D4RL/hammer/*": *cpu_adroit_windows
     "D4RL/relocate/*": *cpu_adroit_windows
+    # The OOD rule, chosen per dataset by measurement on this profile's own models (planning A/B on env seeds 0-9,
+    # other episodes than the sweep's; benchmarks/results/tap_ablations/cpu_profile_planning/table.md): the reference's
+    # horizon rule gains +18.1 +- 2.5 on hopper medium-replay (3 models x 10 episodes, every model gains) but loses on
+    # hopper expert (-36.6 +- 11.7), hopper medium-expert (-17.9 +- 24.4), Ant medium (-81.6 +- 3.1) and halfcheetah
+    # medium-replay (-3.7 +- 1.7, 30 pairs); elsewhere the package's cumulative rule stays. On the sweep's own episodes
+    # (`sb3-tap sweep ... --replan`) hopper medium-replay went from 34.3 +- 3.3 to 53.8 +- 8.7 (3 seeds).
+    "*/hopper/medium-replay-*":
+      ood_threshold: horizon
 
   # `cpu_v1`: the first cpu profile, kept as it was: the committed cpu sweep's TAP runs, the benchmark model and the
   # score study's base arm were trained with it. ~30-minute runs on 2 CPU cores (one torch thread per run), measured by

@@ -20,7 +20,6 @@ expansion: 4
 ood_weight: 500.0
 prob_threshold: 0.05
 planner: beam
-learning_rate_schedule: cosine
 policy_kwargs:
   n_layer: 3
   n_head: 4
@@ -29,4 +28,6 @@ policy_kwargs:
   n_codes: 512
   dropout: 0.0
 mixed_precision: true
+learning_rate_schedule: cosine
 warmup: 0.05
+ood_threshold: horizon

@@ -30,3 +30,4 @@ policy_kwargs:
 mixed_precision: true
 learning_rate_schedule: cosine
 warmup: 0.05
+ood_threshold: horizon
