@@ -1,7 +1,9 @@
 """TAP's score against its training budget: the cpu profile at 2500 / 5000 / 10000 / 20000 updates on hopper medium-replay.
 
     MINARI_DATASETS_PATH=$PWD/../shared/datasets sb3-tap sweep zoo_configs/sweeps/tap_budget/u2500.yml --jobs 2
-    ... u5000.yml, u20000.yml (the 10000-update point is the cpu profile itself: the score study's fast_cosine runs)
+    ... u5000.yml, u20000.yml (the 10000-update point is the cpu profile itself: the rerun sweep's runs, which plan
+    with the profile's settings; the score study's fast_cosine folder holds the same training before the profile took
+    the horizon OOD rule for hopper medium-replay)
     python benchmarks/tap_budget_curve.py      # benchmarks/results/tap_ablations/budget/{table.md,budget.png}
 
 Each budget's runs are the sweep's run directories (their ``result.json``: final evaluation of 10 episodes, training
@@ -19,7 +21,7 @@ import yaml
 
 ROOT = Path(__file__).parent.parent
 BUDGET_SWEEPS = ROOT / "zoo_configs" / "sweeps" / "tap_budget"
-PROFILE_RUNS = ROOT / "benchmarks" / "results" / "tap_ablations" / "training" / "fast_cosine" / "tap"
+PROFILE_RUNS = ROOT / "benchmarks" / "results" / "sweeps" / "cpu_hopper_halfcheetah_ant" / "tap"
 OUT = ROOT / "benchmarks" / "results" / "tap_ablations" / "budget"
 DATASET = "sb3tap-hopper-medium-replay-v0"
 PROFILE_UPDATES = 10000
