@@ -518,4 +518,4 @@ def sweep_log_folder(path: str | Path) -> Path:
     return load_sweep(path).log_folder
 
 
-__all__: Sequence[str] = ["Sweep", "SweepRun", "check_sweep", "load_sweep", "run_sweep", "write_report"]
+__all__: Sequence[str] = ["Sweep", "SweepRun", "check_sweep", "load_sweep", "replan_runs", "run_sweep", "write_report"]
