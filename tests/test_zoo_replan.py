@@ -12,7 +12,7 @@ import yaml
 from sb3_tap.tap import TAP
 from sb3_tap.zoo.__main__ import main
 from sb3_tap.zoo.errors import ZooError
-from sb3_tap.zoo.replan import planning_changes, redo_final_evaluation, replan_run
+from sb3_tap.zoo.replan import MISSING, planning_changes, redo_final_evaluation, replan_run
 from sb3_tap.zoo.runs import RunDir
 from sb3_tap.zoo.sweep import load_sweep, resolve_run
 
@@ -120,10 +120,57 @@ def test_replan_refuses_report_only_and_dry_run(finished_run: tuple[Path, RunDir
 
 def test_planning_changes_only_counts_planning_settings() -> None:
     saved = {"batch_size": 32, "beam_width": 4, "ood_threshold": "horizon"}
-    assert planning_changes("tap", saved, dict(saved)) == []
-    assert planning_changes("tap", saved, {"batch_size": 32, "beam_width": 8}) == ["beam_width", "ood_threshold"]
+    assert planning_changes("tap", saved, dict(saved)) == {}
+    assert planning_changes("tap", saved, {"batch_size": 32, "beam_width": 8}) == {
+        "beam_width": 8,
+        "ood_threshold": MISSING,  # no longer in the files: the planner's default
+    }
     assert planning_changes("tap", saved, {**saved, "batch_size": 64}) is None
     assert planning_changes("bc", {"batch_size": 32}, {"batch_size": 64}) is None  # no planning settings at all
+    # TT's planning settings are its policy's arguments
+    tt_saved = {"policy_kwargs": {"n_layer": 2, "beam_width": 4}}
+    assert planning_changes("tt", tt_saved, {"policy_kwargs": {"n_layer": 2, "beam_width": 8}}) == {"beam_width": 8}
+    assert planning_changes("tt", tt_saved, {"policy_kwargs": {"n_layer": 3, "beam_width": 4}}) is None
+
+
+def test_a_setting_removed_from_the_files_returns_to_the_planners_default(
+    finished_run: tuple[Path, RunDir], tiny_dataset_id: str
+) -> None:
+    sweep_file, run = finished_run
+    write_sweep(sweep_file, tiny_dataset_id, ood_threshold="horizon")
+    (sweep_run,) = load_sweep(sweep_file).runs
+    replan_run(run.path, resolve_run(sweep_run)[0], verbose=0)
+    write_sweep(sweep_file, tiny_dataset_id)  # ood_threshold no longer set
+    (sweep_run,) = load_sweep(sweep_file).runs
+    result = replan_run(run.path, resolve_run(sweep_run)[0], verbose=0)
+    assert result["replanned"]["settings"] == {"ood_threshold": {"from": "horizon", "to": "cumulative"}}
+    assert TAP.load(str(run.final_model()), device="cpu").policy.planning.ood_threshold == "cumulative"
+
+
+def test_a_replan_interrupted_before_config_yml_is_finished_without_evaluating_again(
+    finished_run: tuple[Path, RunDir], tiny_dataset_id: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import sb3_tap.zoo.replan as replan_module
+    import sb3_tap.zoo.train as train_module
+
+    sweep_file, run = finished_run
+    write_sweep(sweep_file, tiny_dataset_id, beam_width=2)
+    (sweep_run,) = load_sweep(sweep_file).runs
+    config_before = run.config_file.read_bytes()
+
+    def interrupted(*args: Any) -> None:
+        raise KeyboardInterrupt
+
+    with monkeypatch.context() as patch:
+        patch.setattr(train_module, "write_config", interrupted)
+        with pytest.raises(KeyboardInterrupt):
+            replan_run(run.path, resolve_run(sweep_run)[0], verbose=0)
+    assert run.config_file.read_bytes() == config_before  # the run still counts as changed
+    replanned = run.result()
+    assert replanned["replanned"]["settings"] == {"beam_width": {"from": 4, "to": 2}}
+    monkeypatch.setattr(replan_module, "redo_final_evaluation", lambda *args: pytest.fail("evaluated again"))
+    assert main(["sweep", str(sweep_file), "--replan"]) == 0
+    assert run.config()["beam_width"] == 2 and run.result() == replanned
 
 
 def test_replanned_result_keeps_its_history(finished_run: tuple[Path, RunDir], tiny_dataset_id: str) -> None:

@@ -16,6 +16,7 @@ the tensorboard curve) keep the settings they were made with, so ``best`` moves 
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import time
 from pathlib import Path
@@ -26,31 +27,59 @@ from sb3_tap.zoo.registry import canonical_algo, get_algo_class
 from sb3_tap.zoo.runs import RunDir
 
 
-def planning_changes(algo: str, saved: dict[str, Any], current: dict[str, Any]) -> list[str] | None:
-    """The settings that differ between a run's ``config.yml`` and what the files now give it, when all of them are
-    planning settings of ``algo`` ([] when nothing differs); None when any other setting differs.
+def _flat(hyperparams: dict[str, Any]) -> dict[str, Any]:
+    """Top-level keys as they are, ``policy_kwargs`` entries as ``policy_kwargs.NAME`` (where TT's planning settings
+    live: they are its policy's arguments)."""
+    flat = {key: value for key, value in hyperparams.items() if key != "policy_kwargs"}
+    policy_kwargs = hyperparams.get("policy_kwargs")
+    if isinstance(policy_kwargs, dict):
+        flat.update({f"policy_kwargs.{key}": value for key, value in policy_kwargs.items()})
+    elif policy_kwargs is not None:
+        flat["policy_kwargs"] = policy_kwargs
+    return flat
+
+
+def planning_changes(algo: str, saved: dict[str, Any], current: dict[str, Any]) -> dict[str, Any] | None:
+    """The planning settings that differ between a run's ``config.yml`` and what the files now give it, name -> the
+    files' value (``MISSING`` for one they no longer set), when every difference is a planning setting of ``algo``
+    (top level, or in ``policy_kwargs``); {} when nothing differs, None when any other setting differs.
 
     :param algo: the run's algorithm
     :param saved: the run's ``config.yml``
     :param current: the hyper-parameters the files now resolve to
     """
-    from sb3_tap.zoo.train import changed_settings
+    from sb3_tap.zoo.train import _plain
 
-    changed = changed_settings(saved, current)
+    old, new = _flat(_plain(saved)), _flat(_plain(current))
     planning = set(get_algo_class(canonical_algo(algo)).planning_settings)
-    return changed if set(changed) <= planning else None
+    changes = {}
+    for key in sorted({*old, *new}):
+        if old.get(key, MISSING) != new.get(key, MISSING):
+            name = key.removeprefix("policy_kwargs.")
+            if name not in planning:
+                return None
+            changes[name] = new.get(key, MISSING)
+    return changes
 
 
-def _new_value(cls: type, name: str, hyperparams: dict[str, Any]) -> Any:
-    """The value of a planning setting in ``hyperparams``; for one they do not set, the constructor's default."""
-    if name in hyperparams:
-        return hyperparams[name]
-    parameter = inspect.signature(cls.__init__).parameters.get(name)
+#: A planning setting the files no longer give: the planner's own default applies.
+MISSING: Any = type("Missing", (), {"__repr__": lambda self: "<default>"})()
+
+
+def _planning_value(policy: Any, name: str) -> Any:
+    """The value ``policy`` plans with for a planning setting."""
+    state = policy.planning_state
+    return state.extras[name] if name in state.extras else getattr(state.planning, name)
+
+
+def _planning_default(policy: Any, name: str) -> Any:
+    """A planning setting's default: the settings dataclass's, or for an extra the policy constructor's."""
+    fields = {field.name: field for field in dataclasses.fields(policy.planning)}
+    if name in fields and fields[name].default is not dataclasses.MISSING:
+        return fields[name].default
+    parameter = inspect.signature(type(policy).__init__).parameters.get(name)
     if parameter is None or parameter.default is inspect.Parameter.empty:
-        raise ZooError(
-            f"planning setting {name} was removed from the files and {cls.__name__}() has no default for it: expected "
-            f"a value to replan with; set {name} in the YAML file"
-        )
+        raise ZooError(f"planning setting {name} was removed from the files and has no default: set it in the YAML file")
     return parameter.default
 
 
@@ -109,22 +138,27 @@ def replan_run(
         raise ZooError(f"{run.path} is not finished (no result.json): expected a finished run to replan")
     saved = run.config()
     algo = canonical_algo(str(run.args()["algo"]))
-    changed = planning_changes(algo, saved, hyperparams)
-    if changed is None:
+    changes = planning_changes(algo, saved, hyperparams)
+    if changes is None:
         from sb3_tap.zoo.train import changed_settings
 
         raise ZooError(
             f"{run.path}: {', '.join(changed_settings(saved, hyperparams))} changed, expected planning settings only "
             f"({', '.join(get_algo_class(algo).planning_settings) or f'{algo} has none'}); delete the run to train it again"
         )
-    if not changed:
+    if not changes:
         return result
-    if not hyperparams.get("eval_episodes"):
-        raise ZooError(f"{run.path}: eval_episodes is {hyperparams.get('eval_episodes')!r}: no final evaluation to redo")
-    cls = get_algo_class(algo)
-    values = {name: _new_value(cls, name, hyperparams) for name in changed}
-    before = {name: _new_value(cls, name, saved) for name in changed}
+    episodes = hyperparams.get("eval_episodes")
+    if not isinstance(episodes, int) or episodes <= 0:
+        raise ZooError(f"{run.path}: expected eval_episodes > 0 (a final evaluation to redo), got {episodes!r}")
     model, model_file, _ = load_run_model(run, "final", device, allow_pickle)
+    policy = model.policy
+    values = {name: _planning_default(policy, name) if value is MISSING else value for name, value in changes.items()}
+    before = {name: _planning_value(policy, name) for name in values}
+    if before == values:
+        # An earlier --replan got as far as the model file (and result.json) but not config.yml: finish it.
+        write_config(run, hyperparams)
+        return result
     try:
         model.set_planning(**values)
     except ValueError as error:
@@ -140,11 +174,14 @@ def replan_run(
         "replaced": previous,
         "wall_s": round(time.perf_counter() - start, 2),
         "at": time.strftime("%Y-%m-%d %H:%M:%S"),
+        # the training-time evaluations (evaluations.npz, best_model.zip, the tensorboard curve) are not redone
+        "unchanged": ["evaluations.npz", "best_model.zip"],
         **({"earlier": result["replanned"]} if "replanned" in result else {}),
     }
+    # The model first: once it plans with the new settings, a rerun after an interruption finishes the files above.
     save_atomically(model, model_file)
     write_json_atomically(run.result_file, result)
-    # Last: until config.yml says so, the run still counts as changed and the next --replan redoes it.
+    # Last: until config.yml says so, the run still counts as changed and the next --replan finishes it.
     write_config(run, hyperparams)
     if verbose and "normalized_score" in final:
         score = previous.get("final", {}).get("normalized_score")

@@ -301,9 +301,10 @@ def warn_changed_runs(sweep: Sweep, config_dir: str | None = None) -> list[str]:
     return warnings
 
 
-def replan_runs(sweep: Sweep, config_dir: str | None = None, device: str = "auto") -> list[str]:
+def replan_runs(sweep: Sweep, config_dir: str | None = None, device: str = "auto") -> tuple[list[str], list[str]]:
     """Re-evaluate, without retraining, the finished runs whose only changes are planning settings (one after the
-    other, on this machine; see :mod:`sb3_tap.zoo.replan`); returns the titles of the runs replanned.
+    other, on this machine; see :mod:`sb3_tap.zoo.replan`); returns the titles of the runs replanned and the errors
+    of those that could not be (the others go on).
 
     :param sweep: the parsed sweep
     :param config_dir: folder of the algorithms' YAML files
@@ -311,16 +312,20 @@ def replan_runs(sweep: Sweep, config_dir: str | None = None, device: str = "auto
     """
     from sb3_tap.zoo.replan import planning_changes, replan_run
 
-    replanned = []
+    replanned, errors = [], []
     for run in sweep.runs:
         directory = RunDir(run.run_dir)
         if not directory.is_complete() or not directory.config_file.is_file():
             continue
         current = resolve_run(run, config_dir)[0]
         if planning_changes(run.algo, directory.config(), current):
-            replan_run(run.run_dir, current, device=device)
+            try:
+                replan_run(run.run_dir, current, device=device)
+            except ZooError as error:
+                errors.append(f"{run.title}: cannot replan: {error}")
+                continue
             replanned.append(run.title)
-    return replanned
+    return replanned, errors
 
 
 def collect_rows(sweep: Sweep) -> list[ResultRow]:
@@ -478,8 +483,9 @@ def run_sweep(
     sweep = load_sweep(path, log_folder)
     if not report_only:
         check_sweep(sweep, config_dir)
+    failures: list[str] = []
     if replan:
-        replanned = replan_runs(sweep, config_dir, device)
+        replanned, failures = replan_runs(sweep, config_dir, device)
         print(f"sweep {sweep.name}: {len(replanned)} finished runs replanned")
     warn_changed_runs(sweep, config_dir)
     pending = [run for run in sweep.runs if not RunDir(run.run_dir).is_complete()]
@@ -490,16 +496,15 @@ def run_sweep(
         if dry_run:
             return []
     print(f"sweep {sweep.name}: {len(sweep.runs)} runs, {len(sweep.runs) - len(pending)} already finished")
-    failures: list[str] = []
     if pending and not report_only:
         if backend == "ray":
             from sb3_tap.zoo.ray_sweep import run_on_ray
 
-            failures = run_on_ray(sweep, pending, config_dir, device, address, copy_back, max_in_flight=jobs)
+            failures += run_on_ray(sweep, pending, config_dir, device, address, copy_back, max_in_flight=jobs)
         elif jobs is None or jobs == 1:
-            failures = _run_in_process(sweep, pending, config_dir, device)
+            failures += _run_in_process(sweep, pending, config_dir, device)
         else:
-            failures = _run_parallel(sweep, pending, jobs, config_dir, device)
+            failures += _run_parallel(sweep, pending, jobs, config_dir, device)
     table = write_report(sweep)
     print(table)
     print(f"wrote {sweep.results_csv} and {sweep.table_md}")
