@@ -8,6 +8,7 @@ from typing import Any
 
 import pytest
 import yaml
+from tiny_models import TINY_ZOO_TAP_PARAMS
 
 from sb3_tap.tap import TAP
 from sb3_tap.zoo.__main__ import main
@@ -17,19 +18,7 @@ from sb3_tap.zoo.runs import RunDir
 from sb3_tap.zoo.sweep import load_sweep, resolve_run
 
 # One evaluation, at the end (as in the cpu profiles): the redone one must draw the same episodes.
-TINY_TAP = {
-    "n_timesteps": 20,
-    "batch_size": 32,
-    "sequence_length": 12,
-    "horizon": 6,
-    "beam_width": 4,
-    "expansion": 2,
-    "policy_kwargs": {"n_layer": 1, "n_embd": 32, "n_codes": 16, "code_dim": 32},
-    "eval_freq": 0,
-    "eval_episodes": 2,
-    "n_envs": 2,
-    "checkpoint_freq": 10,
-}
+TINY_TAP = {**TINY_ZOO_TAP_PARAMS, "eval_freq": 0, "eval_episodes": 2, "n_envs": 2}
 
 
 def write_sweep(path: Path, dataset: str, **tap_params: Any) -> Path:

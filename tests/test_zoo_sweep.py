@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
+from tiny_models import TINY_ZOO_TAP_PARAMS as TINY_TAP_PARAMS
 
 from sb3_tap.zoo.__main__ import main
 from sb3_tap.zoo.config import check_hyperparams
@@ -24,17 +25,6 @@ from sb3_tap.zoo.tables import ResultRow, dataset_labels, markdown_table
 REPO = Path(__file__).parent.parent
 SHIPPED_SWEEPS = sorted((REPO / "zoo_configs" / "sweeps").rglob("*.yml"))
 
-TINY_TAP_PARAMS = {
-    "n_timesteps": 20,
-    "batch_size": 32,
-    "sequence_length": 12,
-    "horizon": 6,
-    "beam_width": 4,
-    "expansion": 2,
-    "policy_kwargs": {"n_layer": 1, "n_embd": 32, "n_codes": 16, "code_dim": 32},
-    "eval_freq": 10,
-    "checkpoint_freq": 10,
-}
 TINY_BASELINE_PARAMS = {"n_timesteps": 20, "eval_freq": 10, "checkpoint_freq": 10, "policy_kwargs": {"net_arch": [16]}}
 
 

@@ -36,3 +36,17 @@ TINY_SETTINGS: dict[type[OfflineAlgorithm], dict[str, Any]] = {
 def tiny_settings(algorithm: type[OfflineAlgorithm], **overrides: Any) -> dict[str, Any]:
     """The tiny settings of ``algorithm`` with ``overrides`` on top."""
     return {**TINY_SETTINGS[algorithm], **overrides}
+
+
+#: A TAP run of the zoo (sweep / train -params) that trains and evaluates in seconds.
+TINY_ZOO_TAP_PARAMS = {
+    "n_timesteps": 20,
+    "batch_size": 32,
+    "sequence_length": 12,
+    "horizon": 6,
+    "beam_width": 4,
+    "expansion": 2,
+    "policy_kwargs": {"n_layer": 1, "n_embd": 32, "n_codes": 16, "code_dim": 32},
+    "eval_freq": 10,
+    "checkpoint_freq": 10,
+}
