@@ -171,3 +171,23 @@ def test_replanned_result_keeps_its_history(finished_run: tuple[Path, RunDir], t
     history = json.loads(run.result_file.read_text())["replanned"]
     assert history["settings"] == {"beam_width": {"from": 2, "to": 3}}
     assert history["earlier"]["settings"] == {"beam_width": {"from": 4, "to": 2}}
+
+
+def test_a_run_that_cannot_be_replanned_is_reported_and_the_sweep_goes_on(
+    tiny_dataset_id: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    sweep_file = write_sweep(tmp_path / "sweep.yml", tiny_dataset_id, eval_episodes=0)  # no final evaluation to redo
+    assert main(["sweep", str(sweep_file)]) == 0
+    (first,) = load_sweep(sweep_file).runs
+    before = RunDir(first.run_dir).result_file.read_bytes()
+    content = yaml.safe_load(write_sweep(sweep_file, tiny_dataset_id, eval_episodes=0, beam_width=2).read_text())
+    content["seeds"] = [0, 1]  # seed 1 is pending: it is trained after the replan fails
+    sweep_file.write_text(yaml.safe_dump(content, sort_keys=False))
+    capsys.readouterr()
+    assert main(["sweep", str(sweep_file), "--replan"]) != 0
+    out, err = capsys.readouterr()
+    assert "0 finished runs replanned" in out
+    assert "cannot replan" in err and "expected eval_episodes > 0" in err
+    assert "1 finished runs could not be replanned" in err and "runs failed" not in err  # training failed nothing
+    assert RunDir(first.run_dir).result_file.read_bytes() == before
+    assert all(RunDir(run.run_dir).is_complete() for run in load_sweep(sweep_file).runs)

@@ -51,6 +51,33 @@ def standard_error(values: Sequence[float] | np.ndarray) -> float:
     return float(array.std(ddof=1) / np.sqrt(len(array))) if len(array) > 1 else 0.0
 
 
+def evaluate_episodes(
+    model: BaseAlgorithm,
+    env: gym.Env | VecEnv,
+    n_eval_episodes: int,
+    deterministic: bool,
+    ref_scores: tuple[float, float] | None,
+    **kwargs: Any,
+) -> tuple[list[float], list[int], list[float] | None]:
+    """SB3's ``evaluate_policy``, episode by episode: the returns, the lengths and the D4RL normalised scores (None
+    without reference scores). The evaluation callback and a redone final evaluation (``sb3-tap sweep --replan``)
+    both go through it, so a replanned score is computed exactly as the training-time one.
+
+    :param model: the agent
+    :param env: evaluation env or VecEnv
+    :param n_eval_episodes: episodes to run
+    :param deterministic: deterministic actions
+    :param ref_scores: ``(ref_min_score, ref_max_score)`` that normalise the returns, or None
+    :param kwargs: further ``evaluate_policy`` arguments (``render``, ``warn``, ``callback``)
+    """
+    returns, lengths = evaluate_policy(
+        model, env, n_eval_episodes=n_eval_episodes, deterministic=deterministic, return_episode_rewards=True, **kwargs
+    )
+    assert isinstance(returns, list) and isinstance(lengths, list)
+    scores = normalize_returns(returns, ref_scores).tolist() if ref_scores is not None else None
+    return [float(r) for r in returns], [int(n) for n in lengths], scores
+
+
 class NormalizedScoreEvalCallback(EvalCallback):
     """SB3's ``EvalCallback`` that also reports the D4RL normalised score of the evaluation episodes.
 
@@ -142,21 +169,19 @@ class NormalizedScoreEvalCallback(EvalCallback):
         self._is_success_buffer = []
         if self.verbose >= 1:
             print(f"Evaluating {self.n_eval_episodes} episodes at update {self.num_timesteps} ...")
-        returns, lengths = evaluate_policy(
+        returns, lengths, scores = evaluate_episodes(
             self.model,
             self.eval_env,
-            n_eval_episodes=self.n_eval_episodes,
+            self.n_eval_episodes,
+            self.deterministic,
+            self.ref_scores,
             render=self.render,
-            deterministic=self.deterministic,
-            return_episode_rewards=True,
             warn=self.warn,
             callback=self._log_success_callback,
         )
-        assert isinstance(returns, list) and isinstance(lengths, list)
-        scores = self.normalize(returns)
         self.evaluations_timesteps.append(self.num_timesteps)
-        self.evaluations_results.append([float(r) for r in returns])
-        self.evaluations_length.append([int(n) for n in lengths])
+        self.evaluations_results.append(returns)
+        self.evaluations_length.append(lengths)
         if scores is not None:
             self.evaluations_scores.append(scores)
         if self._is_success_buffer:

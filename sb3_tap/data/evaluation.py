@@ -99,4 +99,3 @@ def evaluation_info(datasets: list[MinariDataset], episodes: EpisodeData) -> Eva
         dataset_score = float(np.mean(normalize_returns(episodes.episode_returns(), references)))
     low, high = references if references is not None else (None, None)
     return EvaluationInfo(tuple(episodes.dataset_ids), _spec_json(datasets[0]), low, high, dataset_score)
-

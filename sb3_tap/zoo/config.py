@@ -130,6 +130,15 @@ def load_yaml(path: str | Path) -> Any:
         raise ZooError(f"{path} is not valid YAML: {' '.join(str(error).split())}") from error
 
 
+def yaml_plain(value: Any) -> Any:
+    """``value`` with tuples as lists, recursively (safe YAML has no tuples; a loaded config.yml has lists)."""
+    if isinstance(value, dict):
+        return {key: yaml_plain(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [yaml_plain(item) for item in value]
+    return value
+
+
 def dump_yaml(data: Any, path: str | Path) -> None:
     """Write ``data`` as block-style YAML (keys in insertion order), through a temporary file: an interruption leaves
     the old file or the new one, never half of it.

@@ -20,9 +20,8 @@ from pathlib import Path
 from typing import Any
 
 from sb3_tap.common.files import write_text_atomically
-from sb3_tap.zoo.config import PROFILES_KEY, check_mapping, deep_merge, dump_yaml, load_yaml
+from sb3_tap.zoo.config import PROFILES_KEY, check_mapping, deep_merge, dump_yaml, load_yaml, yaml_plain
 from sb3_tap.zoo.search_space import Dimension, decode_params, sampled_hyperparams
-from sb3_tap.zoo.train import _plain
 
 
 def _state(trial: Any) -> str:
@@ -138,7 +137,7 @@ def best_profile(
     profile: dict[str, Any] = {}
     if extends:
         profile["extends"] = extends
-    profile["default"] = _plain(values)
+    profile["default"] = yaml_plain(values)
     return profile
 
 
@@ -165,7 +164,7 @@ def write_profile_files(
     content[PROFILES_KEY] = profiles
     conf = folder / "conf"
     conf.mkdir(parents=True, exist_ok=True)
-    dump_yaml(_plain(content), conf / f"{algo}.yml")
+    dump_yaml(yaml_plain(content), conf / f"{algo}.yml")
     return snippet, conf / f"{algo}.yml"
 
 

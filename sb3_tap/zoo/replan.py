@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from sb3_tap.zoo.config import yaml_plain
 from sb3_tap.zoo.errors import ZooError
 from sb3_tap.zoo.registry import canonical_algo, get_algo_class
 from sb3_tap.zoo.runs import RunDir
@@ -48,9 +49,7 @@ def planning_changes(algo: str, saved: dict[str, Any], current: dict[str, Any]) 
     :param saved: the run's ``config.yml``
     :param current: the hyper-parameters the files now resolve to
     """
-    from sb3_tap.zoo.train import _plain
-
-    old, new = _flat(_plain(saved)), _flat(_plain(current))
+    old, new = _flat(yaml_plain(saved)), _flat(yaml_plain(current))
     planning = set(get_algo_class(canonical_algo(algo)).planning_settings)
     changes = {}
     for key in sorted({*old, *new}):
@@ -91,25 +90,20 @@ def redo_final_evaluation(run: RunDir, model: Any, hyperparams: dict[str, Any]) 
     :param hyperparams: the run's hyper-parameters (``eval_episodes``, ``n_envs``, ``env_wrapper``,
         ``eval_deterministic``)
     """
-    from stable_baselines3.common.evaluation import evaluate_policy
-
-    from sb3_tap.data.scores import normalize_returns
+    from sb3_tap.common.callbacks import evaluate_episodes
     from sb3_tap.zoo.evaluate import reference_scores_of
     from sb3_tap.zoo.train import final_evaluation, training_eval_env
 
     args = run.args()
     datasets = list(args["datasets"])
-    returns, lengths = evaluate_policy(
+    returns, lengths, scores = evaluate_episodes(
         model,
         training_eval_env(datasets, hyperparams, int(args["seed"])),
-        n_eval_episodes=int(hyperparams["eval_episodes"]),
-        deterministic=bool(hyperparams["eval_deterministic"]),
-        return_episode_rewards=True,
+        int(hyperparams["eval_episodes"]),
+        bool(hyperparams["eval_deterministic"]),
+        reference_scores_of(model, datasets),
         warn=False,
     )
-    assert isinstance(returns, list) and isinstance(lengths, list)
-    references = reference_scores_of(model, datasets)
-    scores = normalize_returns(returns, references).tolist() if references is not None else None
     return final_evaluation(model.num_timesteps, returns, lengths, scores)
 
 

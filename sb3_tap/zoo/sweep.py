@@ -267,11 +267,24 @@ def resolve_run(run: SweepRun, config_dir: str | None = None) -> tuple[dict[str,
     return resolve_hyperparams(run.algo, run.dataset.ids, run.profile, overrides, config_dir)
 
 
-def warn_changed_runs(sweep: Sweep, config_dir: str | None = None) -> list[str]:
-    """Warn (on stderr) about finished runs whose saved config.yml differs from what the files now give them.
+@dataclass(frozen=True)
+class ChangedRun:
+    """A finished run whose saved ``config.yml`` differs from what the files now give it.
 
-    Their results stay in the table as they are (a sweep never retrains a finished run): the warning says which
-    settings a table mixing them would not share. Returns the warnings.
+    :param run: the run
+    :param settings: the keys that differ
+    :param current: what the files now resolve its hyper-parameters to
+    :param planning_only: every difference is a planning setting (``--replan`` applies)
+    """
+
+    run: SweepRun
+    settings: list[str]
+    current: dict[str, Any]
+    planning_only: bool
+
+
+def changed_runs(sweep: Sweep, config_dir: str | None = None) -> list[ChangedRun]:
+    """The sweep's finished runs whose saved ``config.yml`` differs from what the files now give them.
 
     :param sweep: the parsed sweep
     :param config_dir: folder of the algorithms' YAML files
@@ -279,29 +292,47 @@ def warn_changed_runs(sweep: Sweep, config_dir: str | None = None) -> list[str]:
     from sb3_tap.zoo.replan import planning_changes
     from sb3_tap.zoo.train import changed_settings
 
-    warnings = []
+    changed = []
     for run in sweep.runs:
         directory = RunDir(run.run_dir)
         if not directory.is_complete() or not directory.config_file.is_file():
             continue
         saved, current = directory.config(), resolve_run(run, config_dir)[0]
-        changed = changed_settings(saved, current)
-        if changed:
-            remedy = (
-                "--replan re-evaluates it with the new planning settings, no retraining"
-                if planning_changes(run.algo, saved, current)
-                else f"delete {run.run_dir} to train it again"
-            )
-            warnings.append(
-                f"warning: finished run {run.title} was trained with other values of {', '.join(changed)} than the "
-                f"files now give (its result is kept; {remedy})"
-            )
+        settings = changed_settings(saved, current)
+        if settings:
+            changed.append(ChangedRun(run, settings, current, bool(planning_changes(run.algo, saved, current))))
+    return changed
+
+
+def warn_changed_runs(sweep: Sweep, config_dir: str | None = None, changed: Sequence[ChangedRun] | None = None) -> list[str]:
+    """Warn (on stderr) about finished runs whose saved config.yml differs from what the files now give them.
+
+    Their results stay in the table as they are (a sweep never retrains a finished run): the warning says which
+    settings a table mixing them would not share. Returns the warnings.
+
+    :param sweep: the parsed sweep
+    :param config_dir: folder of the algorithms' YAML files
+    :param changed: the changed runs when already known (:func:`changed_runs`)
+    """
+    warnings = []
+    for entry in changed_runs(sweep, config_dir) if changed is None else changed:
+        remedy = (
+            "--replan re-evaluates it with the new planning settings, no retraining"
+            if entry.planning_only
+            else f"delete {entry.run.run_dir} to train it again"
+        )
+        warnings.append(
+            f"warning: finished run {entry.run.title} was trained with other values of {', '.join(entry.settings)} "
+            f"than the files now give (its result is kept; {remedy})"
+        )
     for line in warnings:
         print(line, file=sys.stderr)
     return warnings
 
 
-def replan_runs(sweep: Sweep, config_dir: str | None = None, device: str = "auto") -> tuple[list[str], list[str]]:
+def replan_runs(
+    sweep: Sweep, config_dir: str | None = None, device: str = "auto", changed: Sequence[ChangedRun] | None = None
+) -> tuple[list[str], list[str]]:
     """Re-evaluate, without retraining, the finished runs whose only changes are planning settings (one after the
     other, on this machine; see :mod:`sb3_tap.zoo.replan`); returns the titles of the runs replanned and the errors
     of those that could not be (the others go on).
@@ -309,22 +340,20 @@ def replan_runs(sweep: Sweep, config_dir: str | None = None, device: str = "auto
     :param sweep: the parsed sweep
     :param config_dir: folder of the algorithms' YAML files
     :param device: torch device of the evaluations
+    :param changed: the changed runs when already known (:func:`changed_runs`)
     """
-    from sb3_tap.zoo.replan import planning_changes, replan_run
+    from sb3_tap.zoo.replan import replan_run
 
     replanned, errors = [], []
-    for run in sweep.runs:
-        directory = RunDir(run.run_dir)
-        if not directory.is_complete() or not directory.config_file.is_file():
+    for entry in changed_runs(sweep, config_dir) if changed is None else changed:
+        if not entry.planning_only:
             continue
-        current = resolve_run(run, config_dir)[0]
-        if planning_changes(run.algo, directory.config(), current):
-            try:
-                replan_run(run.run_dir, current, device=device)
-            except ZooError as error:
-                errors.append(f"{run.title}: cannot replan: {error}")
-                continue
-            replanned.append(run.title)
+        try:
+            replan_run(entry.run.run_dir, entry.current, device=device)
+        except ZooError as error:
+            errors.append(f"{entry.run.title}: cannot replan: {error}")
+            continue
+        replanned.append(entry.run.title)
     return replanned, errors
 
 
@@ -483,11 +512,14 @@ def run_sweep(
     sweep = load_sweep(path, log_folder)
     if not report_only:
         check_sweep(sweep, config_dir)
-    failures: list[str] = []
+    changed = changed_runs(sweep, config_dir)
+    replan_errors: list[str] = []
     if replan:
-        replanned, failures = replan_runs(sweep, config_dir, device)
+        replanned, replan_errors = replan_runs(sweep, config_dir, device, changed)
         print(f"sweep {sweep.name}: {len(replanned)} finished runs replanned")
-    warn_changed_runs(sweep, config_dir)
+        changed = [entry for entry in changed if entry.run.title not in replanned]
+    warn_changed_runs(sweep, config_dir, changed)
+    failures: list[str] = []
     pending = [run for run in sweep.runs if not RunDir(run.run_dir).is_complete()]
     if dry_run or report_only:
         for run in sweep.runs:
@@ -508,11 +540,13 @@ def run_sweep(
     table = write_report(sweep)
     print(table)
     print(f"wrote {sweep.results_csv} and {sweep.table_md}")
-    for failure in failures:
+    for failure in replan_errors + failures:
         print(f"FAILED: {failure}", file=sys.stderr)
+    if replan_errors:
+        print(f"sweep {sweep.name}: {len(replan_errors)} finished runs could not be replanned", file=sys.stderr)
     if failures:
         print(f"sweep {sweep.name}: {len(failures)} of {len(pending)} runs failed", file=sys.stderr)
-    return failures
+    return replan_errors + failures
 
 
 def sweep_log_folder(path: str | Path) -> Path:
@@ -523,4 +557,14 @@ def sweep_log_folder(path: str | Path) -> Path:
     return load_sweep(path).log_folder
 
 
-__all__: Sequence[str] = ["Sweep", "SweepRun", "check_sweep", "load_sweep", "replan_runs", "run_sweep", "write_report"]
+__all__: Sequence[str] = [
+    "ChangedRun",
+    "Sweep",
+    "SweepRun",
+    "changed_runs",
+    "check_sweep",
+    "load_sweep",
+    "replan_runs",
+    "run_sweep",
+    "write_report",
+]

@@ -29,6 +29,7 @@ from sb3_tap.zoo.config import (
     dump_yaml,
     parse_params,
     resolve_hyperparams,
+    yaml_plain,
 )
 from sb3_tap.zoo.errors import ZooError
 from sb3_tap.zoo.registry import canonical_algo, get_algo_class, suggestion
@@ -141,22 +142,13 @@ def learn_remaining(plan: Any, model: Any, callbacks: Any, options: Any, resumin
     return time.perf_counter() - start, int(model.num_timesteps) - start_updates
 
 
-def _plain(value: Any) -> Any:
-    """Tuples as lists, recursively (safe YAML has no tuples)."""
-    if isinstance(value, dict):
-        return {key: _plain(item) for key, item in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(item) for item in value]
-    return value
-
-
 def changed_settings(saved: dict[str, Any], current: dict[str, Any]) -> list[str]:
     """The keys whose values differ between a run's saved hyper-parameters and what the files now resolve to.
 
     :param saved: the run's ``config.yml``
     :param current: freshly resolved hyper-parameters
     """
-    saved, current = _plain(saved), _plain(current)
+    saved, current = yaml_plain(saved), yaml_plain(current)
     return sorted(key for key in {*saved, *current} if saved.get(key) != current.get(key))
 
 
@@ -263,7 +255,7 @@ def write_config(run: RunDir, hyperparams: dict[str, Any]) -> None:
     :param run: the run directory
     :param hyperparams: its resolved hyper-parameters
     """
-    dump_yaml(_plain(hyperparams), run.config_file)
+    dump_yaml(yaml_plain(hyperparams), run.config_file)
 
 
 def _write_run_files(plan: _Plan, options: TrainOptions) -> None:
@@ -277,7 +269,7 @@ def _write_run_files(plan: _Plan, options: TrainOptions) -> None:
             "seed": plan.seed,
             **{k: v for k, v in asdict(options).items() if k not in ("algo", "datasets", "seed", "command")},
         }
-        dump_yaml(_plain(args), run.args_file)
+        dump_yaml(yaml_plain(args), run.args_file)
         write_config(run, plan.hyperparams)
     command = options.command or shlex.join([os.path.basename(sys.argv[0]), *sys.argv[1:]])
     with open(run.path / "command.txt", "a") as handle:
