@@ -40,6 +40,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_tap.baselines import BC, CQL, IQL, TD3BC
 from sb3_tap.common.offline_algorithm import OfflineAlgorithm
+from sb3_tap.common.statistics import standard_error
 from sb3_tap.data import normalized_score
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -186,9 +187,9 @@ def run(dataset: str, name: str, steps: int, args: argparse.Namespace) -> dict[s
         "updates_per_s": round((steps - 1) / train_wall, 2),
         "eval_episodes": n,
         "return_mean": round(float(returns.mean()), 1),
-        "return_se": round(float(returns.std(ddof=1) / np.sqrt(n)), 1),
+        "return_se": round(standard_error(returns), 1),
         "score_mean": round(float(scores.mean()), 2),
-        "score_se": round(float(scores.std(ddof=1) / np.sqrt(n)), 2),
+        "score_se": round(standard_error(scores), 2),
         "eval_wall_s": round(eval_wall, 1),
         "mixed_precision": model.mixed_precision,
         "seed": args.seed,
@@ -222,14 +223,13 @@ class CurveCallback(BaseCallback):
     def _on_step(self) -> bool:
         if self.model.num_timesteps % self.eval_every == 0:
             returns, scores = evaluate(self.model, self.dataset, self.n_episodes, self.seed)
-            n = len(scores)
             row = {
                 "dataset": self.dataset,
                 "algorithm": self.name,
                 "gradient_steps": self.model.num_timesteps,
                 "wall_s": round(time.perf_counter() - self.start, 1),
                 "score_mean": round(float(scores.mean()), 2),
-                "score_se": round(float(scores.std(ddof=1) / np.sqrt(n)), 2),
+                "score_se": round(standard_error(scores), 2),
                 "return_mean": round(float(returns.mean()), 1),
             }
             new = not self.path.exists()

@@ -31,6 +31,8 @@ from typing import Any
 
 import numpy as np
 
+from sb3_tap.common.statistics import format_mean_se
+
 
 def setting_name(setting: str) -> str:
     """File-name form of a setting: ``ood_threshold:horizon,beam_width:8`` -> ``ood_threshold-horizon_beam_width-8``."""
@@ -99,12 +101,6 @@ def run_cell(run_path: Path, planning: dict[str, Any], episodes: int, seed: int)
     }
 
 
-def _mean_se(values: list[float]) -> str:
-    array = np.asarray(values, dtype=float)
-    se = array.std(ddof=1) / np.sqrt(len(array)) if len(array) > 1 else float("nan")
-    return f"{array.mean():.1f} ± {se:.1f}"
-
-
 def table(name: str, settings: list[str], reports: dict[tuple[str, str], dict[str, Any]], command: str) -> str:
     """The markdown table of the reports: settings x datasets, pooled over each dataset's runs."""
     by_dataset: dict[str, dict[str, list[dict[str, Any]]]] = defaultdict(lambda: defaultdict(list))
@@ -129,7 +125,7 @@ def table(name: str, settings: list[str], reports: dict[tuple[str, str], dict[st
             group = by_dataset[dataset].get(setting, [])
             scores = [s for report in group for s in report["normalized_scores"]]
             if scores:
-                cells.append(f"{_mean_se(scores)} ({len(group)}x{len(group[0]['normalized_scores'])})")
+                cells.append(f"{format_mean_se(scores)} ({len(group)}x{len(group[0]['normalized_scores'])})")
                 means.append(float(np.mean(scores)))
             else:
                 cells.append("—")
@@ -153,7 +149,7 @@ def table(name: str, settings: list[str], reports: dict[tuple[str, str], dict[st
                 if report["run"] in base
                 for a, b in zip(base[report["run"]], report["normalized_scores"], strict=True)
             ]
-            cells.append(f"{_mean_se(pairs)} ({len(pairs)})" if pairs else "—")
+            cells.append(f"{format_mean_se(pairs)} ({len(pairs)})" if pairs else "—")
         lines.append(f"| {setting} | " + " | ".join(cells) + " |")
     lines += ["", "Per run (seed: mean score; latency per env in ms; wall in s):", ""]
     lines += ["| setting | " + " | ".join(datasets) + " |", "|---|" + "---|" * len(datasets)]

@@ -14,10 +14,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 
 import yaml
+
+from sb3_tap.common.statistics import format_mean_se, mean_se
 
 ROOT = Path(__file__).parent.parent
 BUDGET_SWEEPS = ROOT / "zoo_configs" / "sweeps" / "tap_budget"
@@ -50,13 +51,6 @@ def budgets() -> dict[int, list[dict]]:
     return dict(sorted(points.items()))
 
 
-def mean_se(values: list[float]) -> tuple[float, float]:
-    mean = sum(values) / len(values)
-    if len(values) < 2:
-        return mean, float("nan")
-    return mean, math.sqrt(sum((v - mean) ** 2 for v in values) / (len(values) - 1) / len(values))
-
-
 def table(points: dict[int, list[dict]]) -> str:
     lines = [
         "## TAP's score against training budget (cpu profile, hopper medium-replay; "
@@ -69,9 +63,8 @@ def table(points: dict[int, list[dict]]) -> str:
         if not runs:
             lines.append(f"| {updates} | pending | — | — |")
             continue
-        mean, se = mean_se([run["score"] for run in runs])
         per_seed = ", ".join(f"{run['seed']}: {run['score']:.1f}" for run in runs)
-        cell = f"{mean:.1f}" if math.isnan(se) else f"{mean:.1f} ± {se:.1f}"
+        cell = format_mean_se([run["score"] for run in runs])
         wall = sum(run["wall_min"] for run in runs) / len(runs)
         lines.append(f"| {updates} | {per_seed} | {cell} | {wall:.0f} |")
     lines += [
@@ -93,7 +86,7 @@ def plot(points: dict[int, list[dict]], path: Path) -> None:
     for updates, runs in done.items():
         axis.scatter([updates] * len(runs), [run["score"] for run in runs], color="tab:blue", alpha=0.4, s=14)
     means = [mean_se([run["score"] for run in runs]) for runs in done.values()]
-    axis.errorbar(list(done), [m for m, _ in means], yerr=[0 if math.isnan(s) else s for _, s in means], marker="o")
+    axis.errorbar(list(done), [m for m, _ in means], yerr=[s or 0.0 for _, s in means], marker="o")
     axis.set_xscale("log", base=2)
     axis.set_xticks(list(points), [str(updates) for updates in points])
     axis.set_xlabel("training updates (cpu profile)")

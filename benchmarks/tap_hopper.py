@@ -22,6 +22,7 @@ import torch
 from stable_baselines3.common.callbacks import CheckpointCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 
+from sb3_tap.common.statistics import standard_error
 from sb3_tap.data import normalized_score
 from sb3_tap.tap import TAP
 
@@ -129,7 +130,7 @@ def main() -> None:
         "returns": [float(r) for r in returns],
         "lengths": [int(n) for n in lengths],
         "normalized_score_mean": float(scores.mean()),
-        "normalized_score_se": float(scores.std(ddof=1) / np.sqrt(len(scores))) if len(scores) > 1 else 0.0,
+        "normalized_score_se": standard_error(scores),
         "latency": latency,
         "machine": machine_description(),
     }

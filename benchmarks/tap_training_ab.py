@@ -20,10 +20,11 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import math
 from pathlib import Path
 
 import yaml
+
+from sb3_tap.common.statistics import format_mean_se
 
 ROOT = Path(__file__).parent.parent
 ARMS = ROOT / "zoo_configs" / "sweeps" / "tap_training_ab"
@@ -121,20 +122,6 @@ def collect() -> list[dict]:
     return rows
 
 
-def mean_se(values: list[float]) -> tuple[float, float]:
-    mean = sum(values) / len(values)
-    if len(values) < 2:
-        return mean, float("nan")
-    var = sum((v - mean) ** 2 for v in values) / (len(values) - 1)
-    return mean, math.sqrt(var / len(values))
-
-
-def fmt(mean: float, se: float, digits: int = 1) -> str:
-    if math.isnan(se):
-        return f"{mean:.{digits}f}"
-    return f"{mean:.{digits}f} ± {se:.{digits}f}"
-
-
 def table(rows: list[dict]) -> str:
     spec = arms()
     datasets = list(SHORT)
@@ -150,14 +137,14 @@ def table(rows: list[dict]) -> str:
             if not runs:
                 continue
             scores = [r["score"] for r in runs]
-            mean, se = mean_se(scores)
+            mean = sum(scores) / len(scores)
             if arm == "base":
                 base_mean[dataset] = mean
             diff = f"{mean - base_mean[dataset]:+.1f}" if arm != "base" and dataset in base_mean else "—"
             per_seed = ", ".join(f"{r['seed']}: {r['score']:.1f}" for r in runs)
-            losses = [fmt(*mean_se([r[name] for r in runs]), digits=2 if name != "perplexity" else 0) for name in LOSS_FIELDS]
+            losses = [format_mean_se([r[name] for r in runs], digits=2 if name != "perplexity" else 0) for name in LOSS_FIELDS]
             wall = sum(r["wall_s"] for r in runs) / len(runs) / 60
-            cells = [arm, SHORT[dataset], per_seed, fmt(mean, se), diff, f"{wall:.0f}", *losses]
+            cells = [arm, SHORT[dataset], per_seed, format_mean_se(scores), diff, f"{wall:.0f}", *losses]
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

@@ -22,6 +22,7 @@ from stable_baselines3.common.logger import TensorBoardOutputFormat, Video
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_tap.common.files import atomic_path
+from sb3_tap.common.statistics import standard_error
 from sb3_tap.common.video import (
     frames_to_video_tensor,
     gif_summary,
@@ -40,15 +41,6 @@ def save_atomically(model: BaseAlgorithm, path: str) -> None:
     """
     with atomic_path(path) as temporary, open(temporary, "wb") as file:
         model.save(file)
-
-
-def standard_error(values: Sequence[float] | np.ndarray) -> float:
-    """Standard error of the mean (0 for fewer than two values).
-
-    :param values: samples
-    """
-    array = np.asarray(values, dtype=np.float64)
-    return float(array.std(ddof=1) / np.sqrt(len(array))) if len(array) > 1 else 0.0
 
 
 def evaluate_episodes(

@@ -153,7 +153,7 @@ def run_episodes(
 
 
 def _summary(values: list[float]) -> dict[str, float]:
-    from sb3_tap.common.callbacks import standard_error
+    from sb3_tap.common.statistics import standard_error
 
     return {"mean": float(np.mean(values)), "se": standard_error(values), "std": float(np.std(values))}
 

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from sb3_tap.common.statistics import standard_error
 from sb3_tap.zoo.errors import ZooError
 from sb3_tap.zoo.registry import display_name
 from sb3_tap.zoo.runs import RunDir
@@ -167,7 +168,7 @@ def plot_scores(results_csv: str | Path, path: str | Path) -> Path | None:
         for key in datasets:
             values = np.asarray(cells.get((*key, algo), []), dtype=np.float64)
             means.append(values.mean() if len(values) else np.nan)
-            errors.append(values.std(ddof=1) / np.sqrt(len(values)) if len(values) > 1 else 0.0)
+            errors.append(standard_error(values))
         offset = (index - (len(algos) - 1) / 2) * width
         axis.bar(positions + offset, means, width, yerr=errors, capsize=2, label=display_name(algo))
     axis.set_xticks(positions)

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from sb3_tap.common.files import atomic_path
+from sb3_tap.common.statistics import format_mean_se
 from sb3_tap.zoo.registry import display_name
 
 #: Environment names as the paper writes them (others are capitalised).
@@ -183,18 +184,11 @@ def score_cells(rows: Sequence[ResultRow]) -> dict[tuple[str, str, str], list[fl
     return cells
 
 
-def _mean_se(values: Sequence[float]) -> tuple[float, float | None]:
-    array = np.asarray(values, dtype=np.float64)
-    se = float(array.std(ddof=1) / np.sqrt(len(array))) if len(array) > 1 else None
-    return float(array.mean()), se
-
-
 def score_cell(values: Sequence[float] | None, bold: bool = False) -> str:
     """``mean ± s.e.`` of per-seed scores (the mean alone for one seed, a dash for none), bold when asked."""
     if not values:
         return "—"
-    mean, se = _mean_se(values)
-    text = f"{mean:.1f}" if se is None else f"{mean:.1f} ± {se:.1f}"
+    text = format_mean_se(values)
     return f"**{text}**" if bold else text
 
 
@@ -235,7 +229,7 @@ def markdown_table(
     most_seeds = {algo: max(_column_seeds(cells, datasets, algo), default=0) for algo in algos}
     for dataset, environment in datasets:
         row = {algo: cells.get((dataset, environment, algo)) for algo in algos}
-        means = {algo: _mean_se(values)[0] for algo, values in row.items() if values}
+        means = {algo: float(np.mean(values)) for algo, values in row.items() if values}
         best = max(means.values()) if means else None
         row_cells = []
         for algo in algos:
@@ -248,7 +242,7 @@ def markdown_table(
     mean_cells = []
     for algo in algos:
         row_means = [
-            _mean_se(cells[(dataset, environment, algo)])[0]
+            float(np.mean(cells[(dataset, environment, algo)]))
             for dataset, environment in datasets
             if (dataset, environment, algo) in cells
         ]

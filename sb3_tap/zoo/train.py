@@ -362,7 +362,7 @@ def final_evaluation(timesteps: int, returns: list[float], lengths: list[int], s
     """
     import numpy as np
 
-    from sb3_tap.common.callbacks import standard_error
+    from sb3_tap.common.statistics import standard_error
 
     final: dict[str, Any] = {
         "timesteps": int(timesteps),
