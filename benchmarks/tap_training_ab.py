@@ -7,7 +7,9 @@ Arms are the sweep files in ``zoo_configs/sweeps/tap_training_ab/`` (each writes
 runs (``benchmarks/results/sweeps/cpu_hopper_halfcheetah``: the same profile and evaluation), their training losses
 from the planning study's models (``benchmarks/results/tap_ablations/models``), which are the same command and seeds
 retrained (their scores differ from the sweep's by the evaluation's env seeds only, see the study README); its further
-seeds are ``base.yml``'s runs (profile only, no parameters).
+seeds are ``base.yml``'s runs (profile only, no parameters). Arms on the second cpu profile (a sweep file with
+``profile: cpu``) get a table of their own, whose base arm is the rerun sweep's TAP runs of the same datasets and seeds
+(``benchmarks/results/sweeps/cpu_hopper_halfcheetah_ant``: the same profile and evaluation).
 
 The losses are the training logger's values at the end of each stage (each a mean over the last ``log_interval``
 updates, dropout on): the VQ-VAE stage's total loss and the reconstruction error of actions, rewards and values
@@ -29,9 +31,15 @@ from sb3_tap.common.statistics import format_mean_se
 ROOT = Path(__file__).parent.parent
 ARMS = ROOT / "zoo_configs" / "sweeps" / "tap_training_ab"
 BASE_SWEEP = ROOT / "benchmarks" / "results" / "sweeps" / "cpu_hopper_halfcheetah" / "tap"
+PROFILE_SWEEP = ROOT / "benchmarks" / "results" / "sweeps" / "cpu_hopper_halfcheetah_ant" / "tap"
 BASE_MODELS = ROOT / "benchmarks" / "results" / "tap_ablations" / "models"
 OUT = ROOT / "benchmarks" / "results" / "tap_ablations" / "training"
-SHORT = {"sb3tap/hopper/medium-replay-v0": "hmr", "sb3tap/halfcheetah/medium-replay-v0": "hcmr"}
+SHORT = {
+    "sb3tap/hopper/medium-replay-v0": "hmr",
+    "sb3tap/halfcheetah/medium-replay-v0": "hcmr",
+    "sb3tap/hopper/expert-v0": "he",
+}
+FIRST_PROFILE = "cpu_v1"
 VQVAE_TAGS = {
     "vqvae_loss": "train/vqvae_loss",
     "rec_action": "train/reconstruction_action",
@@ -96,7 +104,12 @@ def arms() -> dict[str, dict]:
     for path in sorted(ARMS.glob("*.yml")):
         sweep = yaml.safe_load(path.read_text())
         params = (sweep["algos"]["tap"] or {}).get("params", {})
-        found[path.stem] = {"datasets": sweep["datasets"], "seeds": sweep["seeds"], "params": params}
+        found[path.stem] = {
+            "datasets": sweep["datasets"],
+            "seeds": sweep["seeds"],
+            "params": params,
+            "profile": sweep.get("profile", FIRST_PROFILE),
+        }
     return found
 
 
@@ -112,18 +125,24 @@ def collect() -> list[dict]:
     for (dataset, seed), model in base_models.items():
         run = read_run(BASE_SWEEP / f"{slug(dataset)}_seed{seed}", BASE_MODELS / model)
         if run is not None:
-            rows.append({"arm": "base", "dataset": dataset, "seed": seed, **run})
+            rows.append({"profile": FIRST_PROFILE, "arm": "base", "dataset": dataset, "seed": seed, **run})
     for arm, spec in arms().items():  # base.yml: the base arm's further seeds
         for seed in spec["seeds"]:
             for dataset in spec["datasets"]:
                 run = read_run(OUT / arm / "tap" / f"{slug(dataset)}_seed{seed}")
                 if run is not None:
-                    rows.append({"arm": arm, "dataset": dataset, "seed": seed, **run})
+                    rows.append({"profile": spec["profile"], "arm": arm, "dataset": dataset, "seed": seed, **run})
+                if spec["profile"] != FIRST_PROFILE and run is not None:
+                    base = read_run(PROFILE_SWEEP / f"{slug(dataset)}_seed{seed}")
+                    if base is not None:
+                        rows.append({"profile": spec["profile"], "arm": "base", "dataset": dataset, "seed": seed, **base})
     return rows
 
 
-def table(rows: list[dict]) -> str:
-    spec = arms()
+def table(rows: list[dict], profile: str) -> str:
+    """The arms of one profile against that profile's base arm."""
+    spec = {arm: value for arm, value in arms().items() if value["profile"] == profile}
+    rows = [row for row in rows if row["profile"] == profile]
     datasets = list(SHORT)
     lines = [
         "| arm | dataset | seeds: score | mean ± s.e. | vs base | wall (min) | VQ-VAE loss | action rec. | reward rec. "
@@ -156,20 +175,32 @@ def main() -> None:
     OUT.mkdir(parents=True, exist_ok=True)
     with open(OUT / "losses.csv", "w", newline="") as handle:
         writer = csv.DictWriter(
-            handle, fieldnames=["arm", "dataset", "seed", "score", "episode_length", "wall_s", "updates", *LOSS_FIELDS]
+            handle,
+            fieldnames=["profile", "arm", "dataset", "seed", "score", "episode_length", "wall_s", "updates", *LOSS_FIELDS],
         )
         writer.writeheader()
         writer.writerows(rows)
-    arm_lines = [f"- `{arm}`: {json.dumps(spec['params'])}" for arm, spec in arms().items() if arm != "base"]
+    spec = arms()
+    arm_lines = [
+        f"- `{arm}`{'' if value['profile'] == FIRST_PROFILE else ' (on the ' + value['profile'] + ' profile)'}: "
+        f"{json.dumps(value['params'])}"
+        for arm, value in spec.items()
+        if arm != "base"
+    ]
     text = (
         "## TAP training A/B (cpu_v1 profile otherwise; `python benchmarks/tap_training_ab.py` rebuilds this file)\n\n"
-        + table(rows)
+        + table(rows, FIRST_PROFILE)
         + "\n\n"
         + NOTE
-        + "\n\nArms (parameters on top of the cpu_v1 profile):\n"
+        + "\n\nArms (parameters on top of their sweep file's profile):\n"
         + "\n".join(arm_lines)
         + "\n"
     )
+    for profile in sorted({value["profile"] for value in spec.values()} - {FIRST_PROFILE}):
+        text += (
+            f"\n## The same on the `{profile}` profile (base arm: the rerun sweep's TAP runs of the same datasets and "
+            f"seeds)\n\n" + table(rows, profile) + "\n"
+        )
     (OUT / "table.md").write_text(text)
     print(text)
 
