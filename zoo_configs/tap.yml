@@ -85,9 +85,9 @@ profiles:
   # there is nothing to regularise) and a per-stage 5% warm-up and cosine decay of a 6e-4 peak, which buy ~2x the
   # VQ-VAE updates per second (~6 vs ~3.3) and so 10000 updates in cpu_v1's wall. Measured against cpu_v1, 3 seeds
   # each: halfcheetah medium-replay 53.7 +- 2.5 vs 40.1 +- 6.8, hopper medium-replay 34.3 +- 3.3 vs 38.5 +- 15.2, lower
-  # reconstruction errors on every column; the rerun sweep (zoo_configs/sweeps/cpu_hopper_halfcheetah_ant.yml, 2-3
-  # seeds so far, against cpu_v1's 2): hopper medium-expert 80.2 vs 32.5, expert 91.3 vs 56.2, halfcheetah
-  # medium-expert 87.1 vs 51.9, medium 58.8 vs 54.2, but hopper medium 40.9 vs 67.7 (3 seeds; study README, sections 4-5).
+  # reconstruction errors on every column; the rerun sweep (zoo_configs/sweeps/cpu_hopper_halfcheetah_ant.yml, 3
+  # seeds, against cpu_v1's 2): hopper medium-expert 80.2 vs 32.5, expert 91.3 vs 56.2, halfcheetah
+  # medium-expert 89.1 vs 51.9, medium 58.8 vs 54.2, but hopper medium 40.9 vs 67.7 (study README, sections 4-6).
   cpu:
     extends: cpu_v1
     default:
