@@ -1,0 +1,84 @@
+"""Paired differences between two training arms' models, from the planning harness's reports (no new episodes).
+
+    python benchmarks/tap_arm_pairs.py --arm cpu_terminations_planning --base cpu_profile_expert_planning \
+        --out benchmarks/results/tap_ablations/cpu_terminations_planning/pairs.md
+
+``benchmarks/tap_ablations.py`` evaluates each model on the same env seeds (episode i: ``--seed + i``), so a model of
+one training arm and the base arm's model of the same dataset and training seed meet the same episode starts. This
+pairs the ``--setting`` cells of the two studies by (dataset, training seed, env seed) and reports, per dataset, both
+arms' scores and the mean ± s.e. of the paired differences (arm minus base). Only pairs present in both are used.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+from sb3_tap.common.statistics import format_mean_se
+
+ROOT = Path(__file__).parent.parent
+STUDIES = ROOT / "benchmarks" / "results" / "tap_ablations"
+
+
+def reports(study: str, setting: str) -> dict[tuple[str, int], dict[str, Any]]:
+    """The study's reports of one setting, by (dataset, training seed)."""
+    found = {}
+    for path in sorted((STUDIES / study / "reports").glob(f"*/{setting}.json")):
+        report = json.loads(path.read_text())
+        found[(" + ".join(report["datasets"]), int(report["seed"]))] = report
+    return found
+
+
+def episodes(report: dict[str, Any]) -> dict[int, float]:
+    """Normalised score by env seed."""
+    first = int(report["env_seeds"][0])
+    return {first + i: float(score) for i, score in enumerate(report["normalized_scores"])}
+
+
+def table(arm: str, base: str, setting: str) -> str:
+    arm_reports, base_reports = reports(arm, setting), reports(base, setting)
+    by_dataset: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
+    for key in sorted(arm_reports.keys() & base_reports.keys()):
+        ours, theirs = episodes(arm_reports[key]), episodes(base_reports[key])
+        common = sorted(ours.keys() & theirs.keys())
+        cell = by_dataset[key[0]]
+        cell["seeds"].append(
+            f"s{key[1]}: {sum(ours[s] for s in common) / len(common):.1f} vs "
+            f"{sum(theirs[s] for s in common) / len(common):.1f}"
+        )
+        cell["arm"] += [ours[s] for s in common]
+        cell["base"] += [theirs[s] for s in common]
+        cell["diff"] += [ours[s] - theirs[s] for s in common]
+    lines = [
+        f"## `{arm}` against `{base}` (setting `{setting}`; `python benchmarks/tap_arm_pairs.py --arm {arm} --base {base}`)",
+        "",
+        "| dataset | per training seed: arm vs base | arm | base | paired difference (pairs) |",
+        "|---|---|---|---|---|",
+    ]
+    for dataset, cell in by_dataset.items():
+        lines.append(
+            f"| {dataset} | {'; '.join(cell['seeds'])} | {format_mean_se(cell['arm'])} | {format_mean_se(cell['base'])} "
+            f"| {format_mean_se(cell['diff'])} ({len(cell['diff'])}) |"
+        )
+    lines += ["", "Normalised score (D4RL x100), mean ± s.e. over episodes; pairs: same dataset, training seed and env seed."]
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--arm", required=True, help="the harness study (--name) of the arm's models")
+    parser.add_argument("--base", required=True, help="the harness study of the base arm's models")
+    parser.add_argument("--setting", default="default", help="the planning setting whose cells are paired")
+    parser.add_argument("--out", type=Path, help="write the table here as well")
+    args = parser.parse_args()
+    text = table(args.arm, args.base, args.setting)
+    if args.out is not None:
+        args.out.write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
