@@ -1,7 +1,7 @@
 """Paired differences between two training arms' models, from the planning harness's reports (no new episodes).
 
-    python benchmarks/tap_arm_pairs.py --arm cpu_terminations_planning --base cpu_profile_expert_planning \
-        --out benchmarks/results/tap_ablations/cpu_terminations_planning/pairs.md
+    python benchmarks/tap_arm_pairs.py --arm cpu_terminations_planning cpu_terminations_planning_s10 \
+        --base cpu_profile_expert_planning cpu_profile_expert_planning_s10 --out benchmarks/results/tap_ablations/cpu_terminations_planning/pairs.md
 
 ``benchmarks/tap_ablations.py`` evaluates each model on the same env seeds (episode i: ``--seed + i``), so a model of
 one training arm and the base arm's model of the same dataset and training seed meet the same episode starts. This
@@ -15,7 +15,6 @@ import argparse
 import json
 from collections import defaultdict
 from pathlib import Path
-from typing import Any
 
 from sb3_tap.common.statistics import format_mean_se
 
@@ -23,26 +22,24 @@ ROOT = Path(__file__).parent.parent
 STUDIES = ROOT / "benchmarks" / "results" / "tap_ablations"
 
 
-def reports(study: str, setting: str) -> dict[tuple[str, int], dict[str, Any]]:
-    """The study's reports of one setting, by (dataset, training seed)."""
-    found = {}
-    for path in sorted((STUDIES / study / "reports").glob(f"*/{setting}.json")):
-        report = json.loads(path.read_text())
-        found[(" + ".join(report["datasets"]), int(report["seed"]))] = report
+def episodes(studies: list[str], setting: str) -> dict[tuple[str, int], dict[int, float]]:
+    """Normalised score by env seed of the studies' reports of one setting, by (dataset, training seed); several
+    studies of the same models on other env seeds pool into one set of episodes."""
+    found: dict[tuple[str, int], dict[int, float]] = defaultdict(dict)
+    for study in studies:
+        for path in sorted((STUDIES / study / "reports").glob(f"*/{setting}.json")):
+            report = json.loads(path.read_text())
+            first = int(report["env_seeds"][0])
+            scores = found[(" + ".join(report["datasets"]), int(report["seed"]))]
+            scores.update({first + i: float(score) for i, score in enumerate(report["normalized_scores"])})
     return found
 
 
-def episodes(report: dict[str, Any]) -> dict[int, float]:
-    """Normalised score by env seed."""
-    first = int(report["env_seeds"][0])
-    return {first + i: float(score) for i, score in enumerate(report["normalized_scores"])}
-
-
-def table(arm: str, base: str, setting: str) -> str:
-    arm_reports, base_reports = reports(arm, setting), reports(base, setting)
+def table(arm: list[str], base: list[str], setting: str) -> str:
+    arm_reports, base_reports = episodes(arm, setting), episodes(base, setting)
     by_dataset: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
     for key in sorted(arm_reports.keys() & base_reports.keys()):
-        ours, theirs = episodes(arm_reports[key]), episodes(base_reports[key])
+        ours, theirs = arm_reports[key], base_reports[key]
         common = sorted(ours.keys() & theirs.keys())
         cell = by_dataset[key[0]]
         cell["seeds"].append(
@@ -53,7 +50,8 @@ def table(arm: str, base: str, setting: str) -> str:
         cell["base"] += [theirs[s] for s in common]
         cell["diff"] += [ours[s] - theirs[s] for s in common]
     lines = [
-        f"## `{arm}` against `{base}` (setting `{setting}`; `python benchmarks/tap_arm_pairs.py --arm {arm} --base {base}`)",
+        f"## {' + '.join(arm)} against {' + '.join(base)} (setting `{setting}`; "
+        f"`python benchmarks/tap_arm_pairs.py --arm {' '.join(arm)} --base {' '.join(base)}`)",
         "",
         "| dataset | per training seed: arm vs base | arm | base | paired difference (pairs) |",
         "|---|---|---|---|---|",
@@ -69,8 +67,8 @@ def table(arm: str, base: str, setting: str) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--arm", required=True, help="the harness study (--name) of the arm's models")
-    parser.add_argument("--base", required=True, help="the harness study of the base arm's models")
+    parser.add_argument("--arm", nargs="+", required=True, help="the harness studies (--name) of the arm's models")
+    parser.add_argument("--base", nargs="+", required=True, help="the harness studies of the base arm's models")
     parser.add_argument("--setting", default="default", help="the planning setting whose cells are paired")
     parser.add_argument("--out", type=Path, help="write the table here as well")
     args = parser.parse_args()
