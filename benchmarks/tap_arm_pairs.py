@@ -1,7 +1,8 @@
 """Paired differences between two training arms' models, from the planning harness's reports (no new episodes).
 
     python benchmarks/tap_arm_pairs.py --arm cpu_terminations_planning cpu_terminations_planning_s10 \
-        --base cpu_profile_expert_planning cpu_profile_expert_planning_s10 --out benchmarks/results/tap_ablations/cpu_terminations_planning/pairs.md
+        --base cpu_profile_expert_planning cpu_profile_expert_planning_s10 \
+        --out benchmarks/results/tap_ablations/cpu_terminations_planning/pairs.md
 
 ``benchmarks/tap_ablations.py`` evaluates each model on the same env seeds (episode i: ``--seed + i``), so a model of
 one training arm and the base arm's model of the same dataset and training seed meet the same episode starts. This
