@@ -113,15 +113,6 @@ class NormalizedScoreEvalCallback(EvalCallback):
         self.evaluations_scores: list[list[float]] = []
         self.last_normalized_score: float | None = None
 
-    def normalize(self, returns: Sequence[float]) -> list[float] | None:
-        """Normalised scores of ``returns``, or None without reference scores.
-
-        :param returns: episode returns
-        """
-        if self.ref_scores is None:
-            return None
-        return normalize_returns(returns, self.ref_scores).tolist()
-
     def _init_callback(self) -> None:
         super()._init_callback()
         if self.resume and self.log_path is not None and os.path.isfile(self.log_path + ".npz"):
