@@ -28,7 +28,13 @@ def episodes(studies: list[str], setting: str) -> dict[tuple[str, int], dict[int
     studies of the same models on other env seeds pool into one set of episodes."""
     found: dict[tuple[str, int], dict[int, float]] = defaultdict(dict)
     for study in studies:
-        for path in sorted((STUDIES / study / "reports").glob(f"*/{setting}.json")):
+        paths = sorted((STUDIES / study / "reports").glob(f"*/{setting}.json"))
+        if not paths:
+            raise SystemExit(
+                f"expected reports of setting {setting!r} under {STUDIES / study / 'reports'}, got none "
+                "(the study's --name of benchmarks/tap_ablations.py, and a setting it ran)"
+            )
+        for path in paths:
             report = json.loads(path.read_text())
             first = int(report["env_seeds"][0])
             scores = found[(" + ".join(report["datasets"]), int(report["seed"]))]
