@@ -38,6 +38,7 @@ SHORT = {
     "sb3tap/hopper/medium-replay-v0": "hmr",
     "sb3tap/halfcheetah/medium-replay-v0": "hcmr",
     "sb3tap/hopper/expert-v0": "he",
+    "sb3tap/hopper/medium-v0": "hm",
 }
 FIRST_PROFILE = "cpu_v1"
 VQVAE_TAGS = {
@@ -99,16 +100,22 @@ def read_run(run_dir: Path, loss_dir: Path | None = None) -> dict | None:
 
 
 def arms() -> dict[str, dict]:
-    """Every arm: its sweep file's datasets, seeds and parameters, by arm name (the file's stem)."""
+    """Every arm file: its datasets, seeds, parameters and arm, by the file's stem.
+
+    ``base.yml`` and ``<profile>_base.yml`` hold further seeds of a profile's base arm, so their runs join the arm
+    "base"; every other file is an arm of its own name.
+    """
     found = {}
     for path in sorted(ARMS.glob("*.yml")):
         sweep = yaml.safe_load(path.read_text())
         params = (sweep["algos"]["tap"] or {}).get("params", {})
+        profile = sweep.get("profile", FIRST_PROFILE)
         found[path.stem] = {
             "datasets": sweep["datasets"],
             "seeds": sweep["seeds"],
             "params": params,
-            "profile": sweep.get("profile", FIRST_PROFILE),
+            "profile": profile,
+            "arm": "base" if path.stem in ("base", f"{profile}_base") else path.stem,
         }
     return found
 
@@ -126,22 +133,26 @@ def collect() -> list[dict]:
         run = read_run(BASE_SWEEP / f"{slug(dataset)}_seed{seed}", BASE_MODELS / model)
         if run is not None:
             rows.append({"profile": FIRST_PROFILE, "arm": "base", "dataset": dataset, "seed": seed, **run})
-    for arm, spec in arms().items():  # base.yml: the base arm's further seeds
+    profile_bases = set()  # (profile, dataset, seed) of the later profiles' finished arm runs, each read once
+    for stem, spec in arms().items():
+        arm, profile = spec["arm"], spec["profile"]
         for seed in spec["seeds"]:
             for dataset in spec["datasets"]:
-                run = read_run(OUT / arm / "tap" / f"{slug(dataset)}_seed{seed}")
+                run = read_run(OUT / stem / "tap" / f"{slug(dataset)}_seed{seed}")
                 if run is not None:
-                    rows.append({"profile": spec["profile"], "arm": arm, "dataset": dataset, "seed": seed, **run})
-                if spec["profile"] != FIRST_PROFILE and run is not None:
-                    base = read_run(PROFILE_SWEEP / f"{slug(dataset)}_seed{seed}")
-                    if base is not None:
-                        rows.append({"profile": spec["profile"], "arm": "base", "dataset": dataset, "seed": seed, **base})
+                    rows.append({"profile": profile, "arm": arm, "dataset": dataset, "seed": seed, **run})
+                    if profile != FIRST_PROFILE and arm != "base":
+                        profile_bases.add((profile, dataset, seed))
+    for profile, dataset, seed in sorted(profile_bases):
+        base = read_run(PROFILE_SWEEP / f"{slug(dataset)}_seed{seed}")
+        if base is not None:
+            rows.append({"profile": profile, "arm": "base", "dataset": dataset, "seed": seed, **base})
     return rows
 
 
 def table(rows: list[dict], profile: str) -> str:
     """The arms of one profile against that profile's base arm."""
-    spec = {arm: value for arm, value in arms().items() if value["profile"] == profile}
+    names = sorted({value["arm"] for value in arms().values() if value["profile"] == profile} - {"base"})
     rows = [row for row in rows if row["profile"] == profile]
     datasets = list(SHORT)
     lines = [
@@ -150,7 +161,7 @@ def table(rows: list[dict], profile: str) -> str:
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     base_mean = {}
-    for arm in ["base", *(name for name in spec if name != "base")]:
+    for arm in ["base", *names]:
         for dataset in datasets:
             runs = sorted((r for r in rows if r["arm"] == arm and r["dataset"] == dataset), key=lambda r: r["seed"])
             if not runs:
@@ -182,10 +193,10 @@ def main() -> None:
         writer.writerows(rows)
     spec = arms()
     arm_lines = [
-        f"- `{arm}`{'' if value['profile'] == FIRST_PROFILE else ' (on the ' + value['profile'] + ' profile)'}: "
+        f"- `{value['arm']}`{'' if value['profile'] == FIRST_PROFILE else ' (on the ' + value['profile'] + ' profile)'}: "
         f"{json.dumps(value['params'])}"
-        for arm, value in spec.items()
-        if arm != "base"
+        for value in spec.values()
+        if value["arm"] != "base"
     ]
     text = (
         "## TAP training A/B (cpu_v1 profile otherwise; `python benchmarks/tap_training_ab.py` rebuilds this file)\n\n"

@@ -2,14 +2,15 @@
 # windows reaching a true termination drawn 5x as often, and no past-end flag after time-limit truncations. Hopper
 # expert, where TAP falls after ~700 steps in 2 of 3 seeds (benchmarks/tap_value_check.py: the model predicts high
 # values right before falls; the data has 66 terminations in 200k steps). The base arm is the rerun sweep's TAP runs
-# of the same seeds (zoo_configs/sweeps/cpu_hopper_halfcheetah_ant.yml: same profile, same evaluation).
+# of the same seeds (zoo_configs/sweeps/cpu_hopper_halfcheetah_ant.yml: same profile, same evaluation) and, for
+# seeds 3 and 4, cpu_base.yml's runs.
 # benchmarks/results/tap_ablations/README.md has the study's plan and tables.
 #
 #   MINARI_DATASETS_PATH=$PWD/../shared/datasets sb3-tap sweep zoo_configs/sweeps/tap_training_ab/cpu_terminations.yml --jobs 2
 name: tap_training_ab_cpu_terminations
 log_folder: benchmarks/results/tap_ablations/training/cpu_terminations
 profile: cpu
-seeds: [0, 1, 2]
+seeds: [0, 1, 2, 3, 4]
 datasets:
   - sb3tap/hopper/expert-v0
 algos:

@@ -1,0 +1,63 @@
+"""``benchmarks/tap_training_ab.py``: arms against their profile's base arm, each base run counted once."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+import yaml
+
+SCRIPT = Path(__file__).parent.parent / "benchmarks" / "tap_training_ab.py"
+DATASET = "sb3tap/hopper/medium-v0"
+
+
+@pytest.fixture
+def training_ab(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> ModuleType:
+    spec = importlib.util.spec_from_file_location("tap_training_ab", SCRIPT)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    for name in ("ARMS", "OUT", "PROFILE_SWEEP", "BASE_SWEEP", "BASE_MODELS"):
+        folder = tmp_path / name.lower()
+        folder.mkdir()
+        monkeypatch.setattr(module, name, folder)
+    return module
+
+
+def write_arm(module: ModuleType, stem: str, seeds: list[int], params: dict | None = None) -> None:
+    sweep = {"profile": "cpu", "seeds": seeds, "datasets": [DATASET], "algos": {"tap": {"params": params or {}}}}
+    (module.ARMS / f"{stem}.yml").write_text(yaml.safe_dump(sweep))
+
+
+def write_run(folder: Path, seed: int, score: float) -> None:
+    run = folder / f"sb3tap-hopper-medium-v0_seed{seed}"
+    run.mkdir(parents=True)
+    final = {"normalized_score": score, "mean_ep_length": 300.0}
+    (run / "result.json").write_text(json.dumps({"final": final, "session_wall_s": 600.0, "n_timesteps": 10000}))
+
+
+def test_arms_sharing_base_seeds_read_each_base_run_once(training_ab: ModuleType) -> None:
+    for stem in ("cpu_hm_a", "cpu_hm_b"):
+        write_arm(training_ab, stem, [0], {"sequence_length": 24})
+        write_run(training_ab.OUT / stem / "tap", 0, 50.0)
+    write_run(training_ab.PROFILE_SWEEP, 0, 30.0)
+    rows = training_ab.collect()
+    base = [row for row in rows if row["arm"] == "base"]
+    assert [(row["profile"], row["seed"], row["score"]) for row in base] == [("cpu", 0, 30.0)]
+    assert "| cpu_hm_a | hm | 0: 50.0 | 50.0 | +20.0 |" in training_ab.table(rows, "cpu")
+
+
+def test_a_profile_base_file_adds_seeds_to_the_base_arm(training_ab: ModuleType) -> None:
+    write_arm(training_ab, "cpu_terminations", [0, 3])
+    write_arm(training_ab, "cpu_base", [3])
+    for seed, score in ((0, 60.0), (3, 80.0)):
+        write_run(training_ab.OUT / "cpu_terminations" / "tap", seed, score)
+    write_run(training_ab.OUT / "cpu_base" / "tap", 3, 40.0)
+    write_run(training_ab.PROFILE_SWEEP, 0, 20.0)
+    text = training_ab.table(training_ab.collect(), "cpu")
+    assert "| base | hm | 0: 20.0, 3: 40.0 | 30.0 ± 10.0 | — |" in text
+    assert "| cpu_terminations | hm | 0: 60.0, 3: 80.0 | 70.0 ± 10.0 | +40.0 |" in text
+    assert "cpu_base" not in text
