@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 from pathlib import Path
 
 import yaml
@@ -123,14 +124,16 @@ def arms() -> dict[str, dict]:
 def collect() -> list[dict]:
     """One row per finished run of the base arm and of every arm."""
     rows = []
-    base_models = {
+    base_models: dict[tuple[str, int], str | None] = {
         ("sb3tap/hopper/medium-replay-v0", 0): "hmr_seed0",
         ("sb3tap/hopper/medium-replay-v0", 1): "hmr_seed1",
         ("sb3tap/halfcheetah/medium-replay-v0", 0): "hcmr_seed0",
         ("sb3tap/halfcheetah/medium-replay-v0", 1): "hcmr_seed1",
+        ("sb3tap/hopper/medium-v0", 0): None,  # no retrained model: scores only
+        ("sb3tap/hopper/medium-v0", 1): None,
     }
     for (dataset, seed), model in base_models.items():
-        run = read_run(BASE_SWEEP / f"{slug(dataset)}_seed{seed}", BASE_MODELS / model)
+        run = read_run(BASE_SWEEP / f"{slug(dataset)}_seed{seed}", BASE_MODELS / model if model else None)
         if run is not None:
             rows.append({"profile": FIRST_PROFILE, "arm": "base", "dataset": dataset, "seed": seed, **run})
     profile_bases = set()  # (profile, dataset, seed) of the later profiles' finished arm runs, each read once
@@ -148,6 +151,12 @@ def collect() -> list[dict]:
         if base is not None:
             rows.append({"profile": profile, "arm": "base", "dataset": dataset, "seed": seed, **base})
     return rows
+
+
+def loss_cell(values: list[float], digits: int) -> str:
+    """Mean ± s.e. of the runs' losses that were logged ("—" when no run has its event files)."""
+    logged = [value for value in values if not math.isnan(value)]
+    return format_mean_se(logged, digits=digits) if logged else "—"
 
 
 def table(rows: list[dict], profile: str) -> str:
@@ -172,7 +181,7 @@ def table(rows: list[dict], profile: str) -> str:
                 base_mean[dataset] = mean
             diff = f"{mean - base_mean[dataset]:+.1f}" if arm != "base" and dataset in base_mean else "—"
             per_seed = ", ".join(f"{r['seed']}: {r['score']:.1f}" for r in runs)
-            losses = [format_mean_se([r[name] for r in runs], digits=2 if name != "perplexity" else 0) for name in LOSS_FIELDS]
+            losses = [loss_cell([r[name] for r in runs], digits=2 if name != "perplexity" else 0) for name in LOSS_FIELDS]
             wall = sum(r["wall_s"] for r in runs) / len(runs) / 60
             cells = [arm, SHORT[dataset], per_seed, format_mean_se(scores), diff, f"{wall:.0f}", *losses]
             lines.append("| " + " | ".join(cells) + " |")
