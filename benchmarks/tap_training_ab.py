@@ -27,7 +27,7 @@ from pathlib import Path
 
 import yaml
 
-from sb3_tap.common.statistics import format_mean_se
+from sb3_tap.common.statistics import format_mean_se, mean_se
 
 ROOT = Path(__file__).parent.parent
 ARMS = ROOT / "zoo_configs" / "sweeps" / "tap_training_ab"
@@ -53,7 +53,8 @@ PRIOR_TAGS = {"prior_loss": "train/prior_loss"}
 LOSS_FIELDS = [*VQVAE_TAGS, *PRIOR_TAGS]
 NOTE = " ".join(
     """
-Scores: D4RL-normalised, the final evaluation of each run (10 episodes); mean ± s.e. over seeds. Losses: the training
+Scores: D4RL-normalised, the final evaluation of each run (10 episodes); mean ± s.e. over seeds. vs base: the arm's
+score minus the base arm's of the same seed, mean ± s.e. over the seeds both arms have (their count). Losses: the training
 logger's last values of each stage (normalised units; prior loss in nats per code), mean ± s.e. over seeds. The total
 VQ-VAE loss depends on the loss weighting (not comparable between `group` and `column`), and the reward error on the
 reward normalisation (not comparable with `reference_rewards`, whose reward std excludes the penalty). Base arm: the
@@ -159,27 +160,35 @@ def loss_cell(values: list[float], digits: int) -> str:
     return format_mean_se(logged, digits=digits) if logged else "—"
 
 
+def same_seed_difference(runs: list[dict], base: dict[int, float]) -> str:
+    """An arm's score minus the base arm's, seed by seed, over the seeds both have: mean ± s.e. (seeds)."""
+    differences = [r["score"] - base[r["seed"]] for r in runs if r["seed"] in base]
+    if not differences:
+        return "—"
+    mean, se = mean_se(differences)
+    return f"{mean:+.1f} ({len(differences)})" if se is None else f"{mean:+.1f} ± {se:.1f} ({len(differences)})"
+
+
 def table(rows: list[dict], profile: str) -> str:
     """The arms of one profile against that profile's base arm."""
     names = sorted({value["arm"] for value in arms().values() if value["profile"] == profile} - {"base"})
     rows = [row for row in rows if row["profile"] == profile]
     datasets = list(SHORT)
     lines = [
-        "| arm | dataset | seeds: score | mean ± s.e. | vs base | wall (min) | VQ-VAE loss | action rec. | reward rec. "
-        "| value rec. | perplexity | prior loss |",
+        "| arm | dataset | seeds: score | mean ± s.e. | vs base, same seeds | wall (min) | VQ-VAE loss | action rec. "
+        "| reward rec. | value rec. | perplexity | prior loss |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    base_mean = {}
+    base_scores: dict[str, dict[int, float]] = {}  # dataset -> seed -> the base arm's score
     for arm in ["base", *names]:
         for dataset in datasets:
             runs = sorted((r for r in rows if r["arm"] == arm and r["dataset"] == dataset), key=lambda r: r["seed"])
             if not runs:
                 continue
             scores = [r["score"] for r in runs]
-            mean = sum(scores) / len(scores)
             if arm == "base":
-                base_mean[dataset] = mean
-            diff = f"{mean - base_mean[dataset]:+.1f}" if arm != "base" and dataset in base_mean else "—"
+                base_scores[dataset] = {r["seed"]: r["score"] for r in runs}
+            diff = "—" if arm == "base" else same_seed_difference(runs, base_scores.get(dataset, {}))
             per_seed = ", ".join(f"{r['seed']}: {r['score']:.1f}" for r in runs)
             losses = [loss_cell([r[name] for r in runs], digits=2 if name != "perplexity" else 0) for name in LOSS_FIELDS]
             wall = sum(r["wall_s"] for r in runs) / len(runs) / 60

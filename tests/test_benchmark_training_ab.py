@@ -47,7 +47,7 @@ def test_arms_sharing_base_seeds_read_each_base_run_once(training_ab: ModuleType
     rows = training_ab.collect()
     base = [row for row in rows if row["arm"] == "base"]
     assert [(row["profile"], row["seed"], row["score"]) for row in base] == [("cpu", 0, 30.0)]
-    assert "| cpu_hm_a | hm | 0: 50.0 | 50.0 | +20.0 |" in training_ab.table(rows, "cpu")
+    assert "| cpu_hm_a | hm | 0: 50.0 | 50.0 | +20.0 (1) |" in training_ab.table(rows, "cpu")
 
 
 def test_a_profile_base_file_adds_seeds_to_the_base_arm(training_ab: ModuleType) -> None:
@@ -59,5 +59,18 @@ def test_a_profile_base_file_adds_seeds_to_the_base_arm(training_ab: ModuleType)
     write_run(training_ab.PROFILE_SWEEP, 0, 20.0)
     text = training_ab.table(training_ab.collect(), "cpu")
     assert "| base | hm | 0: 20.0, 3: 40.0 | 30.0 ± 10.0 | — |" in text
-    assert "| cpu_terminations | hm | 0: 60.0, 3: 80.0 | 70.0 ± 10.0 | +40.0 |" in text
+    assert "| cpu_terminations | hm | 0: 60.0, 3: 80.0 | 70.0 ± 10.0 | +40.0 ± 0.0 (2) |" in text
     assert "cpu_base" not in text
+
+
+def test_the_difference_to_base_pairs_seeds(training_ab: ModuleType) -> None:
+    write_arm(training_ab, "cpu_hm_a", [0])
+    write_run(training_ab.OUT / "cpu_hm_a" / "tap", 0, 50.0)
+    write_arm(training_ab, "cpu_hm_b", [0, 1])
+    for seed, score in ((0, 40.0), (1, 10.0)):
+        write_run(training_ab.OUT / "cpu_hm_b" / "tap", seed, score)
+        write_run(training_ab.PROFILE_SWEEP, seed, 20.0 + 10 * seed)
+    text = training_ab.table(training_ab.collect(), "cpu")
+    # against seed 0's 20.0 alone, not the base's mean over seeds 0 and 1 (25.0)
+    assert "| cpu_hm_a | hm | 0: 50.0 | 50.0 | +30.0 (1) |" in text
+    assert "| cpu_hm_b | hm | 0: 40.0, 1: 10.0 | 25.0 ± 15.0 | +0.0 ± 20.0 (2) |" in text
