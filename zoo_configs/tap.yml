@@ -87,7 +87,8 @@ profiles:
   # each: halfcheetah medium-replay 53.7 +- 2.5 vs 40.1 +- 6.8, hopper medium-replay 34.3 +- 3.3 vs 38.5 +- 15.2, lower
   # reconstruction errors on every column; the rerun sweep (zoo_configs/sweeps/cpu_hopper_halfcheetah_ant.yml, 3
   # seeds, against cpu_v1's 2): hopper medium-expert 80.2 vs 32.5, expert 91.3 vs 56.2, halfcheetah
-  # medium-expert 89.1 vs 51.9, medium 58.8 vs 54.2, but hopper medium 40.9 vs 67.7 (study README, sections 4-6).
+  # medium-expert 89.1 vs 51.9, medium 58.8 vs 54.2; hopper medium 40.9 vs 58.3 (cpu_v1 with a third seed: 82.7, 52.6,
+  # 39.5), +17.3 +- 17.5 seed by seed, within the seeds' spread (study README, sections 4-7).
   cpu:
     extends: cpu_v1
     default:
