@@ -9,7 +9,8 @@ from the planning study's models (``benchmarks/results/tap_ablations/models``), 
 retrained (their scores differ from the sweep's by the evaluation's env seeds only, see the study README); its further
 seeds are ``base.yml``'s runs (profile only, no parameters). Arms on the second cpu profile (a sweep file with
 ``profile: cpu``) get a table of their own, whose base arm is the rerun sweep's TAP runs of the same datasets and seeds
-(``benchmarks/results/sweeps/cpu_hopper_halfcheetah_ant``: the same profile and evaluation).
+(``benchmarks/results/sweeps/cpu_hopper_halfcheetah_ant``: the same profile and evaluation) and ``cpu_base.yml``'s
+further seeds. A seed reaches a base arm from one source only (two are an error).
 
 The losses are the training logger's values at the end of each stage (each a mean over the last ``log_interval``
 updates, dropout on): the VQ-VAE stage's total loss and the reconstruction error of actions, rewards and values
@@ -55,11 +56,13 @@ NOTE = " ".join(
     """
 Scores: D4RL-normalised, the final evaluation of each run (10 episodes); mean ± s.e. over seeds. vs base: the arm's
 score minus the base arm's of the same seed, mean ± s.e. over the seeds both arms have (their count). Losses: the training
-logger's last values of each stage (normalised units; prior loss in nats per code), mean ± s.e. over seeds. The total
-VQ-VAE loss depends on the loss weighting (not comparable between `group` and `column`), and the reward error on the
-reward normalisation (not comparable with `reference_rewards`, whose reward std excludes the penalty). Base arm: the
-committed cpu sweep's runs (scores) and the planning study's retrained models of the same command and seeds (losses).
-Wall: training plus the final evaluation, two runs at a time on the 2 cores.
+logger's last values of each stage (normalised units; prior loss in nats per code), mean ± s.e. over the seeds whose
+event files are here ("(k/n)": only k of the row's n seeds; "—": none). The total VQ-VAE loss depends on the loss
+weighting (not comparable between `group` and `column`), and the reward error on the reward normalisation (not
+comparable with `reference_rewards`, whose reward std excludes the penalty). Base arm of the first table: the committed
+cpu sweep's runs (scores; hopper medium's seeds 0-1 have no losses) and the planning study's retrained models of the
+same command and seeds (losses), then `base.yml`'s runs; of the `cpu` table: the rerun sweep's runs, then
+`cpu_base.yml`'s. Wall: training plus the final evaluation, two runs at a time on the 2 cores.
 """.split()
 )
 
@@ -151,13 +154,25 @@ def collect() -> list[dict]:
         base = read_run(PROFILE_SWEEP / f"{slug(dataset)}_seed{seed}")
         if base is not None:
             rows.append({"profile": profile, "arm": "base", "dataset": dataset, "seed": seed, **base})
+    seen = set()
+    for row in rows:
+        key = (row["profile"], row["arm"], row["dataset"], row["seed"])
+        if key in seen:
+            raise ValueError(
+                f"seed {row['seed']} of arm {row['arm']!r} on {row['dataset']} ({row['profile']} profile) comes from "
+                "two sources: a base file must list other seeds than the sweep whose runs are the base arm's"
+            )
+        seen.add(key)
     return rows
 
 
 def loss_cell(values: list[float], digits: int) -> str:
-    """Mean ± s.e. of the runs' losses that were logged ("—" when no run has its event files)."""
+    """Mean ± s.e. of the runs' losses that were logged, "(k/n)" when only k of the n runs were, "—" when none was."""
     logged = [value for value in values if not math.isnan(value)]
-    return format_mean_se(logged, digits=digits) if logged else "—"
+    if not logged:
+        return "—"
+    share = "" if len(logged) == len(values) else f" ({len(logged)}/{len(values)})"
+    return format_mean_se(logged, digits=digits) + share
 
 
 def same_seed_difference(runs: list[dict], base: dict[int, float]) -> str:

@@ -74,3 +74,19 @@ def test_the_difference_to_base_pairs_seeds(training_ab: ModuleType) -> None:
     # against seed 0's 20.0 alone, not the base's mean over seeds 0 and 1 (25.0)
     assert "| cpu_hm_a | hm | 0: 50.0 | 50.0 | +30.0 (1) |" in text
     assert "| cpu_hm_b | hm | 0: 40.0, 1: 10.0 | 25.0 ± 15.0 | +0.0 ± 20.0 (2) |" in text
+
+
+def test_a_seed_in_both_a_base_file_and_the_profile_sweep_is_an_error(training_ab: ModuleType) -> None:
+    write_arm(training_ab, "cpu_hm_a", [0])
+    write_run(training_ab.OUT / "cpu_hm_a" / "tap", 0, 50.0)
+    write_arm(training_ab, "cpu_base", [0])
+    write_run(training_ab.OUT / "cpu_base" / "tap", 0, 40.0)
+    write_run(training_ab.PROFILE_SWEEP, 0, 30.0)
+    with pytest.raises(ValueError, match=r"seed 0 of arm 'base' on sb3tap/hopper/medium-v0 .* two sources"):
+        training_ab.collect()
+
+
+def test_a_loss_cell_counts_the_runs_that_logged_it(training_ab: ModuleType) -> None:
+    assert training_ab.loss_cell([1.0, 3.0], digits=1) == "2.0 ± 1.0"
+    assert training_ab.loss_cell([1.5, float("nan"), float("nan")], digits=1) == "1.5 (1/3)"
+    assert training_ab.loss_cell([float("nan")], digits=1) == "—"

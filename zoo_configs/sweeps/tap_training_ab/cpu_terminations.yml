@@ -1,6 +1,6 @@
-# TAP training A/B (issue: TAP's score), arm "terminations" on top of the second cpu profile (the study's fast_cosine):
-# windows reaching a true termination drawn 5x as often, and no past-end flag after time-limit truncations. Hopper
-# expert, where TAP falls after ~700 steps in 2 of 3 seeds (benchmarks/tap_value_check.py: the model predicts high
+# TAP training A/B (issue: TAP's score), arm "cpu_terminations": the "terminations" arm on top of the second cpu profile
+# (the study's fast_cosine): windows reaching a true termination drawn 5x as often, and no past-end flag after time-limit
+# truncations. Hopper expert, where the profile's TAP fell after ~700 steps in 2 of its first 3 seeds (benchmarks/tap_value_check.py: the model predicts high
 # values right before falls; the data has 66 terminations in 200k steps). The base arm is the rerun sweep's TAP runs
 # of the same seeds (zoo_configs/sweeps/cpu_hopper_halfcheetah_ant.yml: same profile, same evaluation) and, for
 # seeds 3 and 4, cpu_base.yml's runs.
