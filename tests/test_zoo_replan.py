@@ -16,6 +16,7 @@ from sb3_tap.zoo.errors import ZooError
 from sb3_tap.zoo.replan import MISSING, planning_changes, redo_final_evaluation, replan_run
 from sb3_tap.zoo.runs import RunDir
 from sb3_tap.zoo.sweep import load_sweep, resolve_run
+from sb3_tap.zoo.train import changed_settings
 
 # One evaluation, at the end (as in the cpu profiles): the redone one must draw the same episodes.
 TINY_TAP = {**TINY_ZOO_TAP_PARAMS, "eval_freq": 0, "eval_episodes": 2, "n_envs": 2}
@@ -120,6 +121,18 @@ def test_planning_changes_only_counts_planning_settings() -> None:
     tt_saved = {"policy_kwargs": {"n_layer": 2, "beam_width": 4}}
     assert planning_changes("tt", tt_saved, {"policy_kwargs": {"n_layer": 2, "beam_width": 8}}) == {"beam_width": 8}
     assert planning_changes("tt", tt_saved, {"policy_kwargs": {"n_layer": 3, "beam_width": 4}}) is None
+
+
+def test_a_setting_now_set_to_the_constructors_default_is_no_change() -> None:
+    # a run trained before the files set termination_oversampling trained with TAP's default, 1.0
+    saved = {"batch_size": 32, "beam_width": 4}
+    current = {**saved, "termination_oversampling": 1.0, "flag_truncations": True}
+    assert planning_changes("tap", saved, current) == {}
+    assert changed_settings(saved, current, "tap") == []
+    assert changed_settings(saved, current) == ["flag_truncations", "termination_oversampling"]  # no algorithm given
+    assert changed_settings(saved, {**current, "termination_oversampling": 5.0}, "tap") == ["termination_oversampling"]
+    assert planning_changes("tap", saved, {**current, "termination_oversampling": 5.0}) is None
+    assert planning_changes("tap", {**saved, "prob_threshold": 0.05}, saved) == {}  # 0.05 is TAP's default
 
 
 def test_a_setting_removed_from_the_files_returns_to_the_planners_default(

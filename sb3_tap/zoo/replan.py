@@ -24,7 +24,7 @@ from typing import Any
 
 from sb3_tap.zoo.config import yaml_plain
 from sb3_tap.zoo.errors import ZooError
-from sb3_tap.zoo.registry import canonical_algo, get_algo_class
+from sb3_tap.zoo.registry import canonical_algo, constructor_defaults, get_algo_class
 from sb3_tap.zoo.runs import RunDir
 
 
@@ -51,9 +51,10 @@ def planning_changes(algo: str, saved: dict[str, Any], current: dict[str, Any]) 
     """
     old, new = _flat(yaml_plain(saved)), _flat(yaml_plain(current))
     planning = set(get_algo_class(canonical_algo(algo)).planning_settings)
+    defaults = constructor_defaults(algo)  # a top-level key left out trained with the constructor's default
     changes = {}
     for key in sorted({*old, *new}):
-        if old.get(key, MISSING) != new.get(key, MISSING):
+        if old.get(key, defaults.get(key, MISSING)) != new.get(key, defaults.get(key, MISSING)):
             name = key.removeprefix("policy_kwargs.")
             if name not in planning:
                 return None
@@ -137,7 +138,7 @@ def replan_run(
         from sb3_tap.zoo.train import changed_settings
 
         raise ZooError(
-            f"{run.path}: {', '.join(changed_settings(saved, hyperparams))} changed, expected planning settings only "
+            f"{run.path}: {', '.join(changed_settings(saved, hyperparams, algo))} changed, expected planning settings only "
             f"({', '.join(get_algo_class(algo).planning_settings) or f'{algo} has none'}); delete the run to train it again"
         )
     if not changes:

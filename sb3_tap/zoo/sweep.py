@@ -298,7 +298,7 @@ def changed_runs(sweep: Sweep, config_dir: str | None = None) -> list[ChangedRun
         if not directory.is_complete() or not directory.config_file.is_file():
             continue
         saved, current = directory.config(), resolve_run(run, config_dir)[0]
-        settings = changed_settings(saved, current)
+        settings = changed_settings(saved, current, run.algo)
         if settings:
             changed.append(ChangedRun(run, settings, current, bool(planning_changes(run.algo, saved, current))))
     return changed

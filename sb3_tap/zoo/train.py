@@ -32,7 +32,7 @@ from sb3_tap.zoo.config import (
     yaml_plain,
 )
 from sb3_tap.zoo.errors import ZooError
-from sb3_tap.zoo.registry import canonical_algo, get_algo_class, suggestion
+from sb3_tap.zoo.registry import canonical_algo, constructor_defaults, get_algo_class, suggestion
 from sb3_tap.zoo.runs import CHECKPOINT_PREFIX, RunDir, dataset_slug, next_run_dir
 
 #: The training-time evaluations reset their envs with seeds from ``seed + EVAL_SEED_OFFSET`` on: other episodes than
@@ -142,14 +142,19 @@ def learn_remaining(plan: Any, model: Any, callbacks: Any, options: Any, resumin
     return time.perf_counter() - start, int(model.num_timesteps) - start_updates
 
 
-def changed_settings(saved: dict[str, Any], current: dict[str, Any]) -> list[str]:
+def changed_settings(saved: dict[str, Any], current: dict[str, Any], algo: str | None = None) -> list[str]:
     """The keys whose values differ between a run's saved hyper-parameters and what the files now resolve to.
 
     :param saved: the run's ``config.yml``
     :param current: freshly resolved hyper-parameters
+    :param algo: the run's algorithm: a key that one side leaves out and the other sets to the algorithm's constructor
+        default is no change (the run trained with that default)
     """
     saved, current = yaml_plain(saved), yaml_plain(current)
-    return sorted(key for key in {*saved, *current} if saved.get(key) != current.get(key))
+    defaults = constructor_defaults(algo) if algo else {}
+    return sorted(
+        key for key in {*saved, *current} if saved.get(key, defaults.get(key)) != current.get(key, defaults.get(key))
+    )
 
 
 def _overrides(options: TrainOptions) -> dict[str, Any]:
@@ -210,7 +215,7 @@ def _warn_if_config_changed(plan: _Plan, options: TrainOptions) -> None:
         current, _ = resolve_hyperparams(plan.algo, plan.datasets, options.profile, _overrides(options), options.config_dir)
     except ZooError:
         current = None
-    changed = changed_settings(plan.hyperparams, current) if current is not None else []
+    changed = changed_settings(plan.hyperparams, current, plan.algo) if current is not None else []
     if changed:
         what = (
             "is complete: its result (from its saved config.yml) is kept"
