@@ -9,8 +9,9 @@ from the planning study's models (``benchmarks/results/tap_ablations/models``), 
 retrained (their scores differ from the sweep's by the evaluation's env seeds only, see the study README); its further
 seeds are ``base.yml``'s runs (profile only, no parameters). Arms on the second cpu profile (a sweep file with
 ``profile: cpu``) get a table of their own, whose base arm is the rerun sweep's TAP runs of the same datasets and seeds
-(``benchmarks/results/sweeps/cpu_hopper_halfcheetah_ant``: the same profile and evaluation) and ``cpu_base.yml``'s
-further seeds. A seed reaches a base arm from one source only (two are an error).
+(``benchmarks/results/sweeps/cpu_hopper_halfcheetah_ant``: the same profile and evaluation), except where
+``cpu_base.yml`` lists the dataset and seed: there its runs are the base arm's (the profile has changed since, and the
+sweep's runs are the changed profile's). A seed that still reaches an arm from two sources is an error.
 
 The losses are the training logger's values at the end of each stage (each a mean over the last ``log_interval``
 updates, dropout on): the VQ-VAE stage's total loss and the reconstruction error of actions, rewards and values
@@ -61,8 +62,8 @@ event files are here ("(k/n)": only k of the row's n seeds; "—": none). The to
 weighting (not comparable between `group` and `column`), and the reward error on the reward normalisation (not
 comparable with `reference_rewards`, whose reward std excludes the penalty). Base arm of the first table: the committed
 cpu sweep's runs (scores; hopper medium's seeds 0-1 have no losses) and the planning study's retrained models of the
-same command and seeds (losses), then `base.yml`'s runs; of the `cpu` table: the rerun sweep's runs, then
-`cpu_base.yml`'s. Wall: training plus the final evaluation, two runs at a time on the 2 cores.
+same command and seeds (losses), then `base.yml`'s runs; of the `cpu` table: the rerun sweep's runs, except the
+datasets and seeds `cpu_base.yml` lists. Wall: training plus the final evaluation, two runs at a time on the 2 cores.
 """.split()
 )
 
@@ -141,6 +142,13 @@ def collect() -> list[dict]:
         if run is not None:
             rows.append({"profile": FIRST_PROFILE, "arm": "base", "dataset": dataset, "seed": seed, **run})
     profile_bases = set()  # (profile, dataset, seed) of the later profiles' finished arm runs, each read once
+    base_files = {  # what a later profile's base file trains: its runs stand in for the rerun sweep's
+        (spec["profile"], dataset, seed)
+        for spec in arms().values()
+        if spec["arm"] == "base" and spec["profile"] != FIRST_PROFILE
+        for dataset in spec["datasets"]
+        for seed in spec["seeds"]
+    }
     for stem, spec in arms().items():
         arm, profile = spec["arm"], spec["profile"]
         for seed in spec["seeds"]:
@@ -150,7 +158,7 @@ def collect() -> list[dict]:
                     rows.append({"profile": profile, "arm": arm, "dataset": dataset, "seed": seed, **run})
                     if profile != FIRST_PROFILE and arm != "base":
                         profile_bases.add((profile, dataset, seed))
-    for profile, dataset, seed in sorted(profile_bases):
+    for profile, dataset, seed in sorted(profile_bases - base_files):
         base = read_run(PROFILE_SWEEP / f"{slug(dataset)}_seed{seed}")
         if base is not None:
             rows.append({"profile": profile, "arm": "base", "dataset": dataset, "seed": seed, **base})

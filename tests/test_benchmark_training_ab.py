@@ -76,12 +76,26 @@ def test_the_difference_to_base_pairs_seeds(training_ab: ModuleType) -> None:
     assert "| cpu_hm_b | hm | 0: 40.0, 1: 10.0 | 25.0 ± 15.0 | +0.0 ± 20.0 (2) |" in text
 
 
-def test_a_seed_in_both_a_base_file_and_the_profile_sweep_is_an_error(training_ab: ModuleType) -> None:
+def test_a_base_file_seed_stands_in_for_the_profile_sweeps(training_ab: ModuleType) -> None:
+    # the sweep's run of seed 0 is the changed profile's (here: the arm's own run, taken over); the base file keeps the
+    # run from before the change
     write_arm(training_ab, "cpu_hm_a", [0])
     write_run(training_ab.OUT / "cpu_hm_a" / "tap", 0, 50.0)
     write_arm(training_ab, "cpu_base", [0])
     write_run(training_ab.OUT / "cpu_base" / "tap", 0, 40.0)
-    write_run(training_ab.PROFILE_SWEEP, 0, 30.0)
+    write_run(training_ab.PROFILE_SWEEP, 0, 50.0)
+    text = training_ab.table(training_ab.collect(), "cpu")
+    assert "| base | hm | 0: 40.0 | 40.0 | — |" in text
+    assert "| cpu_hm_a | hm | 0: 50.0 | 50.0 | +10.0 (1) |" in text
+
+
+def test_a_seed_from_two_sources_is_an_error(training_ab: ModuleType) -> None:
+    # the first profile's further seeds must not repeat the committed sweep's seed 0
+    training_ab.ARMS.joinpath("base.yml").write_text(
+        yaml.safe_dump({"profile": "cpu_v1", "seeds": [0], "datasets": [DATASET], "algos": {"tap": {}}})
+    )
+    write_run(training_ab.OUT / "base" / "tap", 0, 40.0)
+    write_run(training_ab.BASE_SWEEP, 0, 30.0)
     with pytest.raises(ValueError, match=r"seed 0 of arm 'base' on sb3tap/hopper/medium-v0 .* two sources"):
         training_ab.collect()
 

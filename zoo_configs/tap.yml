@@ -86,9 +86,9 @@ profiles:
   # VQ-VAE updates per second (~6 vs ~3.3) and so 10000 updates in cpu_v1's wall. Measured against cpu_v1, 3 seeds
   # each: halfcheetah medium-replay 53.7 +- 2.5 vs 40.1 +- 6.8, hopper medium-replay 34.3 +- 3.3 vs 38.5 +- 15.2, lower
   # reconstruction errors on every column; the rerun sweep (zoo_configs/sweeps/cpu_hopper_halfcheetah_ant.yml, 3
-  # seeds, against cpu_v1's 2): hopper medium-expert 80.2 vs 32.5, expert 91.3 vs 56.2, halfcheetah
-  # medium-expert 89.1 vs 51.9, medium 58.8 vs 54.2; hopper medium 40.9 vs 58.3 (cpu_v1 with a third seed: 82.7, 52.6,
-  # 39.5), +17.3 +- 17.5 seed by seed, within the seeds' spread (study README, sections 4-7).
+  # seeds, against cpu_v1's 2): hopper medium-expert 80.2 vs 32.5, expert 91.3 (88.0 with its rule below) vs 56.2,
+  # halfcheetah medium-expert 89.1 vs 51.9, medium 58.8 vs 54.2; hopper medium 40.9 vs 58.3 (cpu_v1 with a third seed:
+  # 82.7, 52.6, 39.5), +17.3 +- 17.5 seed by seed, within the seeds' spread (study README, sections 4-7).
   cpu:
     extends: cpu_v1
     default:
@@ -114,6 +114,18 @@ profiles:
     # (`sb3-tap sweep ... --replan`) hopper medium-replay went from 34.3 +- 3.3 to 53.8 +- 8.7 (3 seeds).
     "*/hopper/medium-replay-*":
       ood_threshold: horizon
+    # Hopper expert's 66 terminations in 200k steps: windows that reach one drawn 5x as often, and no past-end flag after
+    # time-limit truncations (study README, section 6: the `cpu_terminations` arm, 5 seeds each; +13.5 +- 4.6 over 80
+    # harness pairs on env seeds 0-19, +8.0 +- 4.2 over 50 pairs on the sweep's own episodes; before it, the model
+    # predicted +32.5 in the 20 steps before a fall that collected -50). Not measured on the other hopper datasets.
+    "*/hopper/expert-*":
+      termination_oversampling: 5.0
+      flag_truncations: false
+    # The glob above also matches medium-expert (expert is one of its two datasets): that keeps TAP's defaults, since the
+    # rule is measured on expert alone.
+    "*/hopper/medium-*+*/hopper/expert-*":
+      termination_oversampling: 1.0
+      flag_truncations: true
 
   # `cpu_v1`: the first cpu profile, kept as it was: the committed cpu sweep's TAP runs, the benchmark model and the
   # score study's base arm were trained with it. ~30-minute runs on 2 CPU cores (one torch thread per run), measured by

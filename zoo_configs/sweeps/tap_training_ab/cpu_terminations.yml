@@ -2,8 +2,8 @@
 # (the study's fast_cosine): windows reaching a true termination drawn 5x as often, and no past-end flag after time-limit
 # truncations. Hopper expert, where the profile's TAP fell after ~700 steps in 2 of its first 3 seeds (benchmarks/tap_value_check.py: the model predicts high
 # values right before falls; the data has 66 terminations in 200k steps). The base arm is the rerun sweep's TAP runs
-# of the same seeds (zoo_configs/sweeps/cpu_hopper_halfcheetah_ant.yml: same profile, same evaluation) and, for
-# seeds 3 and 4, cpu_base.yml's runs.
+# of the same seeds, now in cpu_base.yml. The arm became the cpu profile's hopper expert rule (tap.yml), and the rerun
+# sweep took over its seeds 0-2 (copies: exactly what the sweep now trains).
 # benchmarks/results/tap_ablations/README.md has the study's plan and tables.
 #
 #   MINARI_DATASETS_PATH=$PWD/../shared/datasets sb3-tap sweep zoo_configs/sweeps/tap_training_ab/cpu_terminations.yml --jobs 2

@@ -8,9 +8,11 @@ tensorboard_log: null
 eval_freq: null
 eval_episodes: null
 n_timesteps: null
-params: []
+params:
+- termination_oversampling:5.0
+- flag_truncations:False
 log_folder: logs
-run_dir: benchmarks/results/sweeps/cpu_hopper_halfcheetah_ant/tap/sb3tap-hopper-expert-v0_seed0
+run_dir: benchmarks/results/tap_ablations/training/cpu_terminations/tap/sb3tap-hopper-expert-v0_seed0
 resume: null
 config_dir: null
 device: auto

@@ -30,3 +30,5 @@ policy_kwargs:
 mixed_precision: true
 learning_rate_schedule: cosine
 warmup: 0.05
+termination_oversampling: 5.0
+flag_truncations: false
