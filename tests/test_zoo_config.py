@@ -235,3 +235,20 @@ def test_tap_domain_settings() -> None:
     assert (pen["horizon"], pen["sequence_length"]) == (24, 24)  # Adroit's windows still cover its horizon
     quick_old, _ = resolve_hyperparams("tap", ["quickstart/invertedpendulum/medium-v0"], "quickstart")
     assert (quick_old["learning_rate"], quick_old["policy_kwargs"]["dropout"], quick_old["n_timesteps"]) == (2.0e-4, 0.1, 1500)
+
+
+def test_tap_cpu_profile_dataset_rules() -> None:
+    def cpu(*ids: str) -> dict:
+        return resolve_hyperparams("tap", list(ids), "cpu")[0]
+
+    assert cpu("sb3tap/hopper/medium-replay-v0")["ood_threshold"] == "horizon"
+    # hopper expert trains with its terminations oversampled, from any namespace
+    for dataset in ("sb3tap/hopper/expert-v0", "mujoco/hopper/expert-v0"):
+        expert = cpu(dataset)
+        assert (expert["termination_oversampling"], expert["flag_truncations"]) == (5.0, False)
+    # medium-expert contains expert but keeps TAP's defaults; the other datasets never set the rule's settings
+    medium_expert = cpu("sb3tap/hopper/medium-v0", "sb3tap/hopper/expert-v0")
+    assert (medium_expert["termination_oversampling"], medium_expert["flag_truncations"]) == (1.0, True)
+    for dataset in ("sb3tap/hopper/medium-v0", "sb3tap/halfcheetah/expert-v0"):
+        assert "termination_oversampling" not in cpu(dataset) and "ood_threshold" not in cpu(dataset)
+    assert "termination_oversampling" not in resolve_hyperparams("tap", ["sb3tap/hopper/expert-v0"])[0]
