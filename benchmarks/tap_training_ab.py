@@ -30,6 +30,7 @@ from pathlib import Path
 import yaml
 
 from sb3_tap.common.statistics import format_mean_se, mean_se
+from sb3_tap.zoo.runs import dataset_slug
 
 ROOT = Path(__file__).parent.parent
 ARMS = ROOT / "zoo_configs" / "sweeps" / "tap_training_ab"
@@ -42,6 +43,7 @@ SHORT = {
     "sb3tap/halfcheetah/medium-replay-v0": "hcmr",
     "sb3tap/hopper/expert-v0": "he",
     "sb3tap/hopper/medium-v0": "hm",
+    "sb3tap/hopper/medium-v0+sb3tap/hopper/expert-v0": "hme",
 }
 FIRST_PROFILE = "cpu_v1"
 VQVAE_TAGS = {
@@ -69,7 +71,8 @@ datasets and seeds `cpu_base.yml` lists. Wall: training plus the final evaluatio
 
 
 def slug(dataset: str) -> str:
-    return dataset.replace("/", "-")
+    """The run directory's name of a dataset key (several ids joined by "+": the sweep's combined datasets)."""
+    return dataset_slug(dataset.split("+"))
 
 
 def last_scalars(run_dir: Path) -> dict[str, float]:
@@ -117,7 +120,7 @@ def arms() -> dict[str, dict]:
         params = (sweep["algos"]["tap"] or {}).get("params", {})
         profile = sweep.get("profile", FIRST_PROFILE)
         found[path.stem] = {
-            "datasets": sweep["datasets"],
+            "datasets": [entry if isinstance(entry, str) else "+".join(entry) for entry in sweep["datasets"]],
             "seeds": sweep["seeds"],
             "params": params,
             "profile": profile,
