@@ -2,24 +2,20 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 from types import ModuleType
 
 import pytest
 import yaml
+from benchmark_scripts import load_benchmark_script
 
-SCRIPT = Path(__file__).parent.parent / "benchmarks" / "tap_training_ab.py"
 DATASET = "sb3tap/hopper/medium-v0"
 
 
 @pytest.fixture
 def training_ab(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> ModuleType:
-    spec = importlib.util.spec_from_file_location("tap_training_ab", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = load_benchmark_script("tap_training_ab")
     for name in ("ARMS", "OUT", "PROFILE_SWEEP", "BASE_SWEEP", "BASE_MODELS"):
         folder = tmp_path / name.lower()
         folder.mkdir()
