@@ -13,7 +13,7 @@ from tiny_models import TINY_ZOO_TAP_PARAMS
 from sb3_tap.tap import TAP
 from sb3_tap.zoo.__main__ import main
 from sb3_tap.zoo.errors import ZooError
-from sb3_tap.zoo.replan import MISSING, planning_changes, redo_final_evaluation, replan_run
+from sb3_tap.zoo.replan import planning_changes, redo_final_evaluation, replan_run
 from sb3_tap.zoo.runs import RunDir
 from sb3_tap.zoo.sweep import load_sweep, resolve_run
 from sb3_tap.zoo.train import changed_settings
@@ -113,7 +113,7 @@ def test_planning_changes_only_counts_planning_settings() -> None:
     assert planning_changes("tap", saved, dict(saved)) == {}
     assert planning_changes("tap", saved, {"batch_size": 32, "beam_width": 8}) == {
         "beam_width": 8,
-        "ood_threshold": MISSING,  # no longer in the files: the planner's default
+        "ood_threshold": "cumulative",  # no longer in the files: TAP's default
     }
     assert planning_changes("tap", saved, {**saved, "batch_size": 64}) is None
     assert planning_changes("bc", {"batch_size": 32}, {"batch_size": 64}) is None  # no planning settings at all

@@ -126,6 +126,8 @@ class CQL(TransitionOfflineAlgorithm):
     """
 
     policy_aliases: ClassVar[dict[str, type[OfflinePolicy]]] = {"MlpPolicy": CQLPolicy}
+    #: set by _make_policy from the algorithm's settings (policy_kwargs may override them)
+    policy_arguments: ClassVar[tuple[str, ...]] = ("actor_learning_rate", "initial_ent_coef")
     policy: CQLPolicy
 
     def __init__(

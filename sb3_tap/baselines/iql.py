@@ -144,6 +144,8 @@ class IQL(TransitionOfflineAlgorithm):
     """
 
     policy_aliases: ClassVar[dict[str, type[OfflinePolicy]]] = {"MlpPolicy": IQLPolicy}
+    #: set by _make_policy from the algorithm's settings (policy_kwargs may override them)
+    policy_arguments: ClassVar[tuple[str, ...]] = ("actor_learning_rate",)
     policy: IQLPolicy
 
     def __init__(

@@ -150,6 +150,9 @@ class OfflineAlgorithm(BaseAlgorithm):
     policy_aliases: ClassVar[dict[str, type[OfflinePolicy]]] = {}
     #: names :meth:`set_planning` (and :meth:`load`) accept; empty for algorithms that act with a policy network
     planning_settings: ClassVar[tuple[str, ...]] = ()
+    #: policy constructor arguments that ``_make_policy`` sets from the algorithm's own settings: a ``policy_kwargs``
+    #: entry of that name that a config leaves out means the algorithm's value, not the policy's default
+    policy_arguments: ClassVar[tuple[str, ...]] = ()
     policy: OfflinePolicy
 
     def __init__(

@@ -65,7 +65,7 @@ def _check_training_options(
         raise ValueError(f"termination_oversampling must be a finite number >= 1, got {termination_oversampling!r}")
 
 
-# Arguments TAP hands its policy itself: in policy_kwargs they would clash.
+# Arguments TAP hands its policy itself (its policy_arguments): in policy_kwargs they would clash.
 _POLICY_ARGUMENTS = (
     "latent_step",
     "sequence_length",
@@ -141,6 +141,7 @@ class TAP(OfflineAlgorithm):
 
     policy_aliases: ClassVar[dict[str, type[OfflinePolicy]]] = {"MlpPolicy": TAPPolicy}
     planning_settings: ClassVar[tuple[str, ...]] = TAPPolicy.planning_setting_names()
+    policy_arguments: ClassVar[tuple[str, ...]] = _POLICY_ARGUMENTS
     policy: TAPPolicy
 
     def __init__(
@@ -226,7 +227,7 @@ class TAP(OfflineAlgorithm):
             raise ValueError(
                 f"sequence_length must be a positive multiple of latent_step={self.latent_step}, got {self.sequence_length}"
             )
-        clashes = sorted(set(_POLICY_ARGUMENTS) & set(self.policy_kwargs))
+        clashes = sorted(set(self.policy_arguments) & set(self.policy_kwargs))
         if clashes:
             raise ValueError(
                 f"policy_kwargs may not set {', '.join(clashes)}: pass them to TAP itself (TAP({clashes[0]}=...))"

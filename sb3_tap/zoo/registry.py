@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import difflib
 import importlib
-import inspect
 from typing import Any
 
 from sb3_tap.zoo.errors import ZooError
@@ -66,17 +65,6 @@ def get_algo_class(name: str) -> Any:
     except ImportError as error:
         raise ZooError(f"algorithm {key!r} is not available: importing {module_name} failed ({error})") from error
     return getattr(module, class_name)
-
-
-def constructor_defaults(name: str) -> dict[str, Any]:
-    """The keyword defaults of the algorithm's constructor, name -> value (parameters without a default left out).
-
-    A run's saved ``config.yml`` holds only the keys its files set, so a key missing there trained with this default.
-
-    :param name: registry name or alias
-    """
-    parameters = inspect.signature(get_algo_class(name).__init__).parameters
-    return {key: parameter.default for key, parameter in parameters.items() if parameter.default is not parameter.empty}
 
 
 def display_name(name: str) -> str:

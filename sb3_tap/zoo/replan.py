@@ -22,48 +22,30 @@ import time
 from pathlib import Path
 from typing import Any
 
-from sb3_tap.zoo.config import yaml_plain
 from sb3_tap.zoo.errors import ZooError
-from sb3_tap.zoo.registry import canonical_algo, constructor_defaults, get_algo_class
+from sb3_tap.zoo.registry import canonical_algo, get_algo_class
 from sb3_tap.zoo.runs import RunDir
-
-
-def _flat(hyperparams: dict[str, Any]) -> dict[str, Any]:
-    """Top-level keys as they are, ``policy_kwargs`` entries as ``policy_kwargs.NAME`` (where TT's planning settings
-    live: they are its policy's arguments)."""
-    flat = {key: value for key, value in hyperparams.items() if key != "policy_kwargs"}
-    policy_kwargs = hyperparams.get("policy_kwargs")
-    if isinstance(policy_kwargs, dict):
-        flat.update({f"policy_kwargs.{key}": value for key, value in policy_kwargs.items()})
-    elif policy_kwargs is not None:
-        flat["policy_kwargs"] = policy_kwargs
-    return flat
+from sb3_tap.zoo.settings_diff import MISSING, setting_differences
 
 
 def planning_changes(algo: str, saved: dict[str, Any], current: dict[str, Any]) -> dict[str, Any] | None:
     """The planning settings that differ between a run's ``config.yml`` and what the files now give it, name -> the
-    files' value (``MISSING`` for one they no longer set), when every difference is a planning setting of ``algo``
-    (top level, or in ``policy_kwargs``); {} when nothing differs, None when any other setting differs.
+    files' value (for one they no longer set, the default it now gets; ``MISSING`` where there is none), when every
+    difference is a planning setting of ``algo`` (top level, or in ``policy_kwargs``); {} when nothing differs, None
+    when any other setting differs.
 
     :param algo: the run's algorithm
     :param saved: the run's ``config.yml``
     :param current: the hyper-parameters the files now resolve to
     """
-    old, new = _flat(yaml_plain(saved)), _flat(yaml_plain(current))
     planning = set(get_algo_class(canonical_algo(algo)).planning_settings)
-    defaults = constructor_defaults(algo)  # a top-level key left out trained with the constructor's default
     changes = {}
-    for key in sorted({*old, *new}):
-        if old.get(key, defaults.get(key, MISSING)) != new.get(key, defaults.get(key, MISSING)):
-            name = key.removeprefix("policy_kwargs.")
-            if name not in planning:
-                return None
-            changes[name] = new.get(key, MISSING)
+    for key, (_, value) in setting_differences(saved, current, algo).items():
+        name = key.removeprefix("policy_kwargs.")
+        if name not in planning:
+            return None
+        changes[name] = value
     return changes
-
-
-#: A planning setting the files no longer give: the planner's own default applies.
-MISSING: Any = type("Missing", (), {"__repr__": lambda self: "<default>"})()
 
 
 def _planning_value(policy: Any, name: str) -> Any:

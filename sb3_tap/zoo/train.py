@@ -32,8 +32,9 @@ from sb3_tap.zoo.config import (
     yaml_plain,
 )
 from sb3_tap.zoo.errors import ZooError
-from sb3_tap.zoo.registry import canonical_algo, constructor_defaults, get_algo_class, suggestion
+from sb3_tap.zoo.registry import canonical_algo, get_algo_class, suggestion
 from sb3_tap.zoo.runs import CHECKPOINT_PREFIX, RunDir, dataset_slug, next_run_dir
+from sb3_tap.zoo.settings_diff import setting_differences
 
 #: The training-time evaluations reset their envs with seeds from ``seed + EVAL_SEED_OFFSET`` on: other episodes than
 #: ``sb3-tap evaluate``'s (seeds from 0), so that choosing the best model does not pick the reported episodes.
@@ -143,18 +144,15 @@ def learn_remaining(plan: Any, model: Any, callbacks: Any, options: Any, resumin
 
 
 def changed_settings(saved: dict[str, Any], current: dict[str, Any], algo: str | None = None) -> list[str]:
-    """The keys whose values differ between a run's saved hyper-parameters and what the files now resolve to.
+    """The settings whose values differ between a run's saved hyper-parameters and what the files now resolve to,
+    sorted, ``policy_kwargs`` entries as ``policy_kwargs.NAME`` (:func:`~sb3_tap.zoo.settings_diff.setting_differences`).
 
     :param saved: the run's ``config.yml``
     :param current: freshly resolved hyper-parameters
-    :param algo: the run's algorithm: a key that one side leaves out and the other sets to the algorithm's constructor
-        default is no change (the run trained with that default)
+    :param algo: the run's algorithm: a key that one side leaves out and the other sets to the algorithm's (or its
+        policy's) constructor default is no change (the run trained with that default)
     """
-    saved, current = yaml_plain(saved), yaml_plain(current)
-    defaults = constructor_defaults(algo) if algo else {}
-    return sorted(
-        key for key in {*saved, *current} if saved.get(key, defaults.get(key)) != current.get(key, defaults.get(key))
-    )
+    return list(setting_differences(saved, current, algo))
 
 
 def _overrides(options: TrainOptions) -> dict[str, Any]:
