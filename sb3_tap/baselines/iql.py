@@ -144,7 +144,7 @@ class IQL(TransitionOfflineAlgorithm):
     """
 
     policy_aliases: ClassVar[dict[str, type[OfflinePolicy]]] = {"MlpPolicy": IQLPolicy}
-    #: set by _make_policy from the algorithm's settings (policy_kwargs may override them)
+    #: set by _make_policy from the algorithm's settings (the actor's rate is the algorithm's at every update anyway)
     policy_arguments: ClassVar[tuple[str, ...]] = ("actor_learning_rate",)
     policy: IQLPolicy
 

@@ -426,7 +426,12 @@ def _check_value_type(key: str, value: Any, default: Any, where: str, annotation
 # From YAML values to constructor arguments
 
 
-def _activation(name: str) -> Any:
+def activation_class(name: str) -> Any:
+    """The torch.nn class an ``activation_fn`` string names (``relu``, ``ReLU`` or ``nn.ReLU``), any case.
+
+    :param name: the YAML value
+    :raises ZooError: for a name torch.nn has no class for
+    """
     from torch import nn
 
     short = name.split(".")[-1]
@@ -452,7 +457,7 @@ def constructor_kwargs(hyperparams: dict[str, Any]) -> dict[str, Any]:
     kwargs = {key: copy.deepcopy(value) for key, value in hyperparams.items() if key not in ZOO_KEYS}
     policy_kwargs = kwargs.get("policy_kwargs")
     if isinstance(policy_kwargs, dict) and isinstance(policy_kwargs.get("activation_fn"), str):
-        policy_kwargs["activation_fn"] = _activation(policy_kwargs["activation_fn"])
+        policy_kwargs["activation_fn"] = activation_class(policy_kwargs["activation_fn"])
     # Only SB3's learning_rate takes a schedule; the baselines' actor_learning_rate is a number they schedule themselves.
     value = kwargs.get("learning_rate")
     if isinstance(value, str) and value.startswith("lin_"):

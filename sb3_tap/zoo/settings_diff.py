@@ -6,15 +6,18 @@ One comparison serves every caller: resuming a run (``train``), the sweep's warn
 the default it trained with: the algorithm constructor's for a top-level key, the policy constructor's for a
 ``policy_kwargs`` entry (except the policy arguments the algorithm sets itself, its ``policy_arguments``). A saved
 ``config.yml`` holds only the keys the files set, so setting a key to its default in the files later is no change.
+The defaults are today's code's: a run saved before a default changed compares with the new default (config.yml
+does not record defaults).
 """
 
 from __future__ import annotations
 
+import copy
 import functools
-import inspect
 from typing import Any
 
-from sb3_tap.zoo.config import yaml_plain
+from sb3_tap.zoo.config import activation_class, constructor_parameters, yaml_plain
+from sb3_tap.zoo.errors import ZooError
 from sb3_tap.zoo.registry import canonical_algo, get_algo_class
 
 #: A setting one side leaves out and that has no constructor default to stand in for it.
@@ -35,20 +38,31 @@ def flat_settings(hyperparams: dict[str, Any]) -> dict[str, Any]:
     return flat
 
 
-def _signature_defaults(function: Any) -> dict[str, Any]:
-    parameters = inspect.signature(function).parameters.items()
+def _parameter_defaults(cls: type) -> dict[str, Any]:
+    # constructor_parameters follows **kwargs up the class hierarchy: OfflineAlgorithm's settings have defaults too
+    parameters = constructor_parameters(cls).items()
     return {key: yaml_plain(parameter.default) for key, parameter in parameters if parameter.default is not parameter.empty}
+
+
+def _comparable(key: str, value: Any) -> Any:
+    """``value`` as the constructor receives it, where YAML spells it differently (``activation_fn: relu``)."""
+    if key.endswith("activation_fn") and isinstance(value, str):
+        try:
+            return activation_class(value)
+        except ZooError:
+            return value  # the config check reports it; here it only differs
+    return value
 
 
 @functools.cache
 def _defaults(algo: str, policy: str | None) -> dict[str, Any]:
     # Cached: the signatures do not change within a process, and a sweep asks once per finished run.
     algo_class = get_algo_class(algo)
-    defaults = _signature_defaults(algo_class.__init__)
+    defaults = _parameter_defaults(algo_class)
     policy_class = getattr(algo_class, "policy_aliases", {}).get(policy) if isinstance(policy, str) else None
     if policy_class is not None:
         own = set(algo_class.policy_arguments)  # left out of policy_kwargs, these take the algorithm's value
-        policy_defaults = _signature_defaults(policy_class.__init__).items()
+        policy_defaults = _parameter_defaults(policy_class).items()
         defaults.update({f"policy_kwargs.{key}": value for key, value in policy_defaults if key not in own})
     return defaults
 
@@ -60,7 +74,8 @@ def default_settings(algo: str, policy: Any = "MlpPolicy") -> dict[str, Any]:
     :param policy: the run's ``policy`` (an alias of the algorithm's ``policy_aliases`` adds its policy's
         ``policy_kwargs`` defaults; anything else adds none)
     """
-    return dict(_defaults(canonical_algo(algo), policy if isinstance(policy, str) else None))
+    # a deep copy: list defaults (betas, net_arch) must not be shared with the cache
+    return copy.deepcopy(_defaults(canonical_algo(algo), policy if isinstance(policy, str) else None))
 
 
 def setting_differences(saved: dict[str, Any], current: dict[str, Any], algo: str | None = None) -> dict[str, tuple[Any, Any]]:
@@ -77,6 +92,6 @@ def setting_differences(saved: dict[str, Any], current: dict[str, Any], algo: st
     differences = {}
     for key in sorted({*old, *new}):
         before, after = old.get(key, old_defaults.get(key, MISSING)), new.get(key, new_defaults.get(key, MISSING))
-        if before != after:
+        if _comparable(key, before) != _comparable(key, after):
             differences[key] = (before, after)
     return differences
