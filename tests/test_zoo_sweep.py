@@ -16,6 +16,7 @@ from tiny_models import TINY_ZOO_TAP_PARAMS as TINY_TAP_PARAMS
 
 from sb3_tap.zoo.__main__ import main
 from sb3_tap.zoo.config import check_hyperparams
+from sb3_tap.zoo.errors import ZooError
 from sb3_tap.zoo.plots import curves_markdown, find_runs, learning_curves
 from sb3_tap.zoo.registry import get_algo_class
 from sb3_tap.zoo.runs import RunDir
@@ -246,6 +247,35 @@ def test_labels_and_table_layout() -> None:
     table = markdown_table(rows, [("Medium", "Hopper"), ("Expert", "Hopper")], ["bc", "tap"]).splitlines()
     assert table[2] == "| Medium | Hopper | 50.0 ± 10.0 | **55.0 ± 5.0** |"
     assert table[3] == "| Expert | Hopper | **90.0** (1 seed) | — |"
+
+
+def test_group_means_average_the_rows_of_their_environments() -> None:
+    def row(algo: str, dataset: str, environment: str, score: float) -> ResultRow:
+        return ResultRow(algo, dataset, environment, "x", 0, 10, score, 1.0, 1.0, 1.0, 10, 1.0, "d")
+
+    rows = [
+        row("bc", "Medium", "Hopper", 40.0),
+        row("tap", "Medium", "Hopper", 50.0),
+        row("bc", "Medium", "Ant", 100.0),
+        row("tap", "Medium", "Ant", 20.0),
+        row("bc", "Expert", "Hopper", 90.0),
+    ]
+    datasets = [("Medium", "Hopper"), ("Expert", "Hopper"), ("Medium", "Ant")]
+    table = markdown_table(rows, datasets, ["bc", "tap"], group_means={"Hopper only": ["Hopper"]}).splitlines()
+    assert table[5] == "| **Mean** | | 76.7 | 35.0 (2/3) |"
+    assert table[6] == "| **Mean, Hopper only** | | **65.0** | 50.0 (1/2) |"  # the highest mean of the group is bold
+
+
+def test_a_mean_row_must_name_environments_of_the_table(tmp_path: Path, tiny_dataset_id: str) -> None:
+    environment = load_sweep(write_sweep(tmp_path / "ok.yml", [tiny_dataset_id], {"bc": {}})).datasets[0].environment
+    sweep = load_sweep(write_sweep(tmp_path / "ok.yml", [tiny_dataset_id], {"bc": {}}, means={"all": [environment]}))
+    assert sweep.means == {"all": [environment]}
+    with pytest.raises(
+        ZooError, match=rf"means.all of .*: Hoper is not an environment of the table's rows \(expected some of {environment}\)"
+    ):
+        load_sweep(write_sweep(tmp_path / "bad.yml", [tiny_dataset_id], {"bc": {}}, means={"all": ["Hoper"]}))
+    with pytest.raises(ZooError, match="expected a non-empty list of environments, got 'Hopper'"):
+        load_sweep(write_sweep(tmp_path / "bad.yml", [tiny_dataset_id], {"bc": {}}, means={"all": "Hopper"}))
 
 
 def test_dataset_seeds_apply_to_algorithms_without_their_own(tmp_path: Path, tiny_dataset_id: str) -> None:

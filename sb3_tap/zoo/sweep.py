@@ -15,6 +15,7 @@ Sweep file::
     algos:                                # table columns, in order
       bc: {}
       tap: {seeds: [0, 1], params: {beam_width: 16}, profile: cpu}
+    means: {Hopper only: [Hopper]}        # extra mean rows: label -> the environments they average (optional)
 
 A run's seeds are its algorithm's ``seeds:`` when given, else its dataset entry's ``seeds:``, else the file's: so a
 table can give some rows more seeds for every algorithm that does not set its own (``markdown_table`` marks cells with
@@ -49,7 +50,7 @@ from sb3_tap.zoo.registry import canonical_algo, get_algo_class, suggestion
 from sb3_tap.zoo.runs import RunDir, dataset_slug
 from sb3_tap.zoo.tables import ResultRow, dataset_labels, markdown_table, write_csv
 
-SWEEP_KEYS = {"name", "log_folder", "profile", "seeds", "params", "datasets", "algos"}
+SWEEP_KEYS = {"name", "log_folder", "profile", "seeds", "params", "datasets", "algos", "means"}
 ALGO_KEYS = {"seeds", "params", "profile"}
 
 
@@ -88,6 +89,7 @@ class Sweep:
     datasets: list[SweepDataset]
     algos: list[str]
     runs: list[SweepRun] = field(default_factory=list)
+    means: dict[str, list[str]] = field(default_factory=dict)  # extra mean rows: label -> environments
 
     @property
     def results_csv(self) -> Path:
@@ -134,6 +136,27 @@ def _dataset(entry: Any, where: str) -> SweepDataset:
             f"{where}: a dataset entry is an id, a list of ids or {{ids: [...], label: ..., seeds: [...]}}, got {entry!r}"
         )
     return SweepDataset(ids, *labels, seeds=seeds)
+
+
+def _means(value: Any, datasets: list[SweepDataset], where: str) -> dict[str, list[str]]:
+    """``means:``: label -> a list of the table's environments (each mean row averages their rows)."""
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise ZooError(f"means of {where} must map a label to a list of environments, got {value!r}")
+    known = list(dict.fromkeys(dataset.environment for dataset in datasets))
+    means = {}
+    for label, environments in value.items():
+        if not isinstance(environments, list) or not environments or not all(isinstance(e, str) for e in environments):
+            raise ZooError(f"means.{label} of {where}: expected a non-empty list of environments, got {environments!r}")
+        unknown = [environment for environment in environments if environment not in known]
+        if unknown:
+            raise ZooError(
+                f"means.{label} of {where}: {', '.join(unknown)} is not an environment of the table's rows "
+                f"(expected some of {', '.join(known)}){suggestion(unknown[0], known)}"
+            )
+        means[str(label)] = list(environments)
+    return means
 
 
 def _algo_specs(field: Any, where: str) -> dict[str, Any]:
@@ -205,7 +228,7 @@ def load_sweep(path: str | Path, log_folder: str | None = None) -> Sweep:
                 "give them distinct labels ({ids: [...], label: ...})"
             )
     algo_specs = _algo_specs(data["algos"], str(path))
-    sweep = Sweep(name, folder, datasets, [])
+    sweep = Sweep(name, folder, datasets, [], means=_means(data.get("means"), datasets, str(path)))
     order: list[tuple[int, int, int]] = []  # (seed rank, dataset, algorithm) of each run
     for algo_index, (raw_name, spec) in enumerate(algo_specs.items()):
         algo = canonical_algo(str(raw_name))
@@ -378,7 +401,8 @@ def write_report(sweep: Sweep) -> str:
     rows = collect_rows(sweep)
     sweep.log_folder.mkdir(parents=True, exist_ok=True)
     write_csv(rows, sweep.results_csv)
-    table = markdown_table(rows, [(d.label, d.environment) for d in sweep.datasets], sweep.algos, title=f"{sweep.name}")
+    datasets = [(d.label, d.environment) for d in sweep.datasets]
+    table = markdown_table(rows, datasets, sweep.algos, title=f"{sweep.name}", group_means=sweep.means)
     finished = f"{len(rows)} of {len(sweep.runs)} runs finished.\n"
     write_text_atomically(sweep.table_md, table + "\n" + finished)
     return table

@@ -205,11 +205,36 @@ def _seed_counts(cells: dict[tuple[str, str, str], list[float]], datasets: Seque
     return str(high) if low == high else f"{low} to {high}"
 
 
+def _mean_cells(
+    cells: dict[tuple[str, str, str], list[float]],
+    datasets: Sequence[tuple[str, str]],
+    algos: Sequence[str],
+    bold: bool = False,
+) -> list[str]:
+    """Each algorithm's mean over ``datasets`` of its per-dataset means, with ``(k/n)`` when it has only k of them."""
+    means: dict[str, tuple[float, int]] = {}
+    for algo in algos:
+        row_means = [float(np.mean(cells[(d, e, algo)])) for d, e in datasets if (d, e, algo) in cells]
+        if row_means:
+            means[algo] = (float(np.mean(row_means)), len(row_means))
+    best = max((mean for mean, _ in means.values()), default=None)
+    texts = []
+    for algo in algos:
+        if algo not in means:
+            texts.append("—")
+            continue
+        mean, count = means[algo]
+        text = f"**{mean:.1f}**" if bold and mean == best else f"{mean:.1f}"
+        texts.append(text if count == len(datasets) else f"{text} ({count}/{len(datasets)})")
+    return texts
+
+
 def markdown_table(
     rows: Sequence[ResultRow],
     datasets: Sequence[tuple[str, str]] | None = None,
     algos: Sequence[str] | None = None,
     title: str | None = None,
+    group_means: dict[str, Sequence[str]] | None = None,
 ) -> str:
     """The Table-1-style markdown table of ``rows``.
 
@@ -217,6 +242,8 @@ def markdown_table(
     :param datasets: ``(dataset, environment)`` rows in order (default: order of appearance)
     :param algos: algorithm columns in order (default: order of appearance)
     :param title: a heading line above the table
+    :param group_means: extra mean rows below the overall one, label -> the environments whose rows it averages
+        (e.g. ``{"Hopper + HalfCheetah": ["Hopper", "HalfCheetah"]}``); the highest mean of such a row is bold
     """
     cells = score_cells(rows)
     datasets = list(datasets or dict.fromkeys((row.dataset, row.environment) for row in rows))
@@ -239,19 +266,10 @@ def markdown_table(
                 text += f" ({seeds} seed{'s' if seeds > 1 else ''})"
             row_cells.append(text)
         lines.append(f"| {dataset} | {environment} | " + " | ".join(row_cells) + " |")
-    mean_cells = []
-    for algo in algos:
-        row_means = [
-            float(np.mean(cells[(dataset, environment, algo)]))
-            for dataset, environment in datasets
-            if (dataset, environment, algo) in cells
-        ]
-        if not row_means:
-            mean_cells.append("—")
-        else:
-            suffix = "" if len(row_means) == len(datasets) else f" ({len(row_means)}/{len(datasets)})"
-            mean_cells.append(f"{np.mean(row_means):.1f}{suffix}")
-    lines.append("| **Mean** | | " + " | ".join(mean_cells) + " |")
+    lines.append("| **Mean** | | " + " | ".join(_mean_cells(cells, datasets, algos)) + " |")
+    for label, environments in (group_means or {}).items():
+        group = [(dataset, environment) for dataset, environment in datasets if environment in environments]
+        lines.append(f"| **Mean, {label}** | | " + " | ".join(_mean_cells(cells, group, algos, bold=True)) + " |")
     lines.append("")
     lines.append(
         "D4RL normalised score (x100) of the final evaluation; mean ± standard error over seeds (mean only for one seed); "

@@ -32,3 +32,6 @@ algos:
   cql: {}
   td3bc: {}
   bc: {}
+# the score issue's target compares the means over the 7 Hopper / HalfCheetah rows
+means:
+  Hopper + HalfCheetah: [Hopper, HalfCheetah]
