@@ -65,18 +65,6 @@ def _check_training_options(
         raise ValueError(f"termination_oversampling must be a finite number >= 1, got {termination_oversampling!r}")
 
 
-# Arguments TAP hands its policy itself (its policy_arguments): in policy_kwargs they would clash.
-_POLICY_ARGUMENTS = (
-    "latent_step",
-    "sequence_length",
-    "planning",
-    "planner",
-    "planning_seed",
-    "replan_every",
-    "mixed_precision",
-)
-
-
 class TAP(OfflineAlgorithm):
     """Trajectory Autoencoding Planner.
 
@@ -141,7 +129,16 @@ class TAP(OfflineAlgorithm):
 
     policy_aliases: ClassVar[dict[str, type[OfflinePolicy]]] = {"MlpPolicy": TAPPolicy}
     planning_settings: ClassVar[tuple[str, ...]] = TAPPolicy.planning_setting_names()
-    policy_arguments: ClassVar[tuple[str, ...]] = _POLICY_ARGUMENTS
+    #: arguments TAP hands its policy itself: in policy_kwargs they would clash
+    policy_arguments: ClassVar[tuple[str, ...]] = (
+        "latent_step",
+        "sequence_length",
+        "planning",
+        "planner",
+        "planning_seed",
+        "replan_every",
+        "mixed_precision",
+    )
     policy: TAPPolicy
 
     def __init__(

@@ -38,9 +38,18 @@ def planning_changes(algo: str, saved: dict[str, Any], current: dict[str, Any]) 
     :param saved: the run's ``config.yml``
     :param current: the hyper-parameters the files now resolve to
     """
+    return planning_only_changes(algo, setting_differences(saved, current, algo))
+
+
+def planning_only_changes(algo: str, differences: dict[str, tuple[Any, Any]]) -> dict[str, Any] | None:
+    """:func:`planning_changes` from already computed differences (:func:`~sb3_tap.zoo.settings_diff.setting_differences`).
+
+    :param algo: the run's algorithm
+    :param differences: flat name -> (saved value, current value)
+    """
     planning = set(get_algo_class(canonical_algo(algo)).planning_settings)
     changes = {}
-    for key, (_, value) in setting_differences(saved, current, algo).items():
+    for key, (_, value) in differences.items():
         name = key.removeprefix("policy_kwargs.")
         if name not in planning:
             return None

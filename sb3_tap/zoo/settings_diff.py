@@ -59,7 +59,7 @@ def _defaults(algo: str, policy: str | None) -> dict[str, Any]:
     # Cached: the signatures do not change within a process, and a sweep asks once per finished run.
     algo_class = get_algo_class(algo)
     defaults = _parameter_defaults(algo_class)
-    policy_class = getattr(algo_class, "policy_aliases", {}).get(policy) if isinstance(policy, str) else None
+    policy_class = getattr(algo_class, "policy_aliases", {}).get(policy) if policy is not None else None
     if policy_class is not None:
         own = set(algo_class.policy_arguments)  # left out of policy_kwargs, these take the algorithm's value
         policy_defaults = _parameter_defaults(policy_class).items()

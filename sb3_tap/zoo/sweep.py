@@ -312,8 +312,8 @@ def changed_runs(sweep: Sweep, config_dir: str | None = None) -> list[ChangedRun
     :param sweep: the parsed sweep
     :param config_dir: folder of the algorithms' YAML files
     """
-    from sb3_tap.zoo.replan import planning_changes
-    from sb3_tap.zoo.train import changed_settings
+    from sb3_tap.zoo.replan import planning_only_changes
+    from sb3_tap.zoo.settings_diff import setting_differences
 
     changed = []
     for run in sweep.runs:
@@ -321,9 +321,10 @@ def changed_runs(sweep: Sweep, config_dir: str | None = None) -> list[ChangedRun
         if not directory.is_complete() or not directory.config_file.is_file():
             continue
         saved, current = directory.config(), resolve_run(run, config_dir)[0]
-        settings = changed_settings(saved, current, run.algo)
-        if settings:
-            changed.append(ChangedRun(run, settings, current, bool(planning_changes(run.algo, saved, current))))
+        differences = setting_differences(saved, current, run.algo)  # once: both the list and the replan test
+        if differences:
+            planning_only = bool(planning_only_changes(run.algo, differences))
+            changed.append(ChangedRun(run, list(differences), current, planning_only))
     return changed
 
 
