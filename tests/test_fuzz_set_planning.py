@@ -126,6 +126,7 @@ VALID: dict[type[OfflineAlgorithm], dict[str, st.SearchStrategy[Any]]] = {
         "float32_objective": FLAGS,
         "stream_per_decision": FLAGS,
         "deduplicate": FLAGS,
+        "first_action_average": integers(1, 20),
         "planning_seed": SEEDS,
     },
     TT: {

@@ -142,6 +142,8 @@ def test_sampling_follows_the_distribution() -> None:
         (dict(ood_threshold="typical"), "ood_threshold must be one of"),
         (dict(float32_objective=1), "float32_objective must be True or False"),
         (dict(stream_per_decision="yes"), "stream_per_decision must be True or False"),
+        (dict(first_action_average=0), "first_action_average must be positive"),
+        (dict(first_action_average=2.5), "first_action_average must be an integer"),
     ],
 )
 def test_bad_planner_settings_are_rejected(settings: dict, message: str) -> None:
@@ -263,3 +265,43 @@ def test_deduplicated_search_is_the_search_with_every_copy(use_cache: bool, prio
     assert all(distinct == total for distinct, total in plans[False].candidates)
     if prior_scale == 1.0:  # the peaked prior draws copies, and each is decoded once
         assert all(distinct < total for distinct, total in plans[True].candidates)
+
+
+@pytest.mark.parametrize("k", [16, 40])
+def test_first_action_average_over_every_candidate_is_the_mean_first_action_of_every_code(k: int) -> None:
+    # one code, drawn without replacement n_samples = K = 16 times: the final candidates are all 16 codes, so the
+    # mean over all of them (k >= 16 is clamped to the 16 there are) is the mean first action of every code
+    policy = make_policy(planner="prior", n_samples=16, without_replacement=True, horizon=3, first_action_average=k)
+    observations = torch.randn(2, OBS_DIM)
+    plan = policy.plan(observations, deterministic=True)
+    normalized = policy.normalize_observation(observations)
+    codes = torch.arange(16)
+    with torch.no_grad():
+        decoded = policy.vqvae.decode(
+            policy.vqvae.quantizer.lookup(codes.repeat(2)[:, None]), normalized.repeat_interleave(16, dim=0)
+        )
+    actions = (decoded * policy.token_std + policy.token_mean)[:, 0, OBS_DIM : OBS_DIM + ACT_DIM]
+    torch.testing.assert_close(plan.trajectory[:, 0, OBS_DIM : OBS_DIM + ACT_DIM], actions.view(2, 16, -1).mean(1))
+
+
+def _flat_prior_policy(**planner_kwargs) -> TAPPolicy:
+    """A tiny policy whose prior is not peaked, so that the beam's last candidates start with several codes."""
+    policy = make_policy(**planner_kwargs)
+    with torch.no_grad():
+        policy.prior.head.weight.div_(30)
+    return policy
+
+
+def test_first_action_average_changes_only_the_first_action_of_the_best_plan() -> None:
+    observations = torch.randn(3, OBS_DIM)
+    best = _flat_prior_policy().plan(observations, deterministic=True)
+    averaged = _flat_prior_policy(first_action_average=5).plan(observations, deterministic=True)
+    action = slice(OBS_DIM, OBS_DIM + ACT_DIM)
+    assert torch.equal(best.codes, averaged.codes)
+    torch.testing.assert_close(best.objective, averaged.objective)
+    torch.testing.assert_close(best.trajectory[:, 1:], averaged.trajectory[:, 1:])
+    torch.testing.assert_close(best.trajectory[:, 0, :OBS_DIM], averaged.trajectory[:, 0, :OBS_DIM])
+    assert not torch.allclose(best.trajectory[:, 0, action], averaged.trajectory[:, 0, action])
+    # k = 1 is the best plan's own first action
+    single = _flat_prior_policy(first_action_average=1).plan(observations, deterministic=True)
+    assert torch.equal(single.trajectory, best.trajectory)

@@ -71,6 +71,14 @@ class PlannerConfig:
         every step; False reuses ``planning_seed`` for every decision and env (the behaviour before the option)
     :param deduplicate: compute candidates that repeat a (parent sequence, code) pair once and gather the results
         (the same search; see :meth:`LatentPlanner.plan`); False computes every copy
+    :param first_action_average: the plan's first action is the mean of the first actions of this many best distinct
+        first codes, each ranked by the best objective of a last-step candidate that starts with it (at most the
+        distinct first codes there are). The decoder is causal, so a first action depends on s and the first code
+        alone, E[a_1 | s, z_1]; a code also encodes the behaviour policy's own action noise (the datasets' actions are
+        sampled from a stochastic policy), which the best plan's first code carries into the env, and the mean over
+        several good first codes averages some of it out. Distinct codes, not the best candidates: those mostly share
+        the best plan's first code. 1: the best plan's own first action (the paper's; the default). The rest of the
+        plan is the best plan's either way
     """
 
     horizon: int = 15
@@ -87,12 +95,13 @@ class PlannerConfig:
     float32_objective: bool = False
     stream_per_decision: bool = False
     deduplicate: bool = True
+    first_action_average: int = 1
 
     def validate(self, latent_step: int, n_codes: int, sequence_length: int) -> None:
         """Raise a ValueError naming expected and given for settings the model cannot plan with."""
         check_setting_types(
             self,
-            integers=("horizon", "beam_width", "expansion", "n_samples"),
+            integers=("horizon", "beam_width", "expansion", "n_samples", "first_action_average"),
             numbers=("discount", "ood_weight", "prob_threshold"),
             flags=("without_replacement", "use_cache", "float32_objective", "stream_per_decision", "deduplicate"),
         )
@@ -108,10 +117,10 @@ class PlannerConfig:
             raise ValueError(f"horizon must be a positive multiple of latent_step={latent_step}, got {self.horizon}")
         if self.horizon > sequence_length:
             raise ValueError(f"horizon must be <= the training sequence_length={sequence_length}, got {self.horizon}")
-        if min(self.beam_width, self.expansion, self.n_samples) < 1:
+        if min(self.beam_width, self.expansion, self.n_samples, self.first_action_average) < 1:
             raise ValueError(
-                "beam_width, expansion and n_samples must be positive, "
-                f"got {self.beam_width}, {self.expansion}, {self.n_samples}"
+                "beam_width, expansion, n_samples and first_action_average must be positive, "
+                f"got {self.beam_width}, {self.expansion}, {self.n_samples}, {self.first_action_average}"
             )
         if not 0 < self.prob_threshold <= 1:
             raise ValueError(f"prob_threshold (beta) must be in (0, 1], got {self.prob_threshold}")
@@ -467,6 +476,8 @@ class LatentPlanner:
         env_index = torch.arange(search.n_envs, device=objective.device)
         best = objective.view(search.n_envs, -1).argmax(1) + env_index * (len(objective) // search.n_envs)
         trajectory = self._steps(self._backtrack(trace, best), search.observation)
+        if self.config.first_action_average > 1:
+            trajectory[:, 0, self.vqvae.layout.action] = self._mean_first_action(search, candidates)
         return Plan(
             trajectory,
             candidates.sequences[best],
@@ -475,6 +486,26 @@ class LatentPlanner:
             candidates.log_prob[best],
             trace.candidates,
         )
+
+    def _mean_first_action(self, search: _Search, candidates: _Candidates) -> torch.Tensor:
+        """The mean first action (N, A) of every observation's ``first_action_average`` best distinct first codes.
+
+        A first code ranks by the best objective among the last-step candidates that start with it. The decoder is
+        causal, so a first action depends on s and z_1 alone: each chosen code is decoded once, on its own.
+        """
+        assert candidates.objective is not None
+        n_envs, n_codes = search.n_envs, self.prior.n_codes
+        objective = candidates.objective.view(n_envs, -1).clamp(min=torch.finfo(torch.float32).min)
+        first_codes = candidates.sequences[:, 0].view(n_envs, -1)
+        best_per_code = torch.full((n_envs, n_codes), -math.inf, device=objective.device)
+        best_per_code.scatter_reduce_(1, first_codes, objective.float(), reduce="amax")
+        k = min(self.config.first_action_average, n_codes)
+        top = best_per_code.topk(k, dim=1)
+        present = torch.isfinite(top.values).float()[..., None]  # fewer than k distinct first codes: the ones there are
+        env = torch.arange(n_envs, device=objective.device).repeat_interleave(k)
+        features = self.vqvae.decode_step(top.indices.reshape(-1, 1), search.decoding, env)[:, :1]
+        actions = self._steps(features, search.observation[env])[:, 0, self.vqvae.layout.action].view(n_envs, k, -1)
+        return (actions * present).sum(dim=1) / present.sum(dim=1)
 
     def _backtrack(self, trace: _Trace, best: torch.Tensor) -> torch.Tensor:
         """Decoder features (N, H, width) of the last-step candidates ``best``, from their parents' recorded features."""

@@ -120,6 +120,8 @@ class TAP(OfflineAlgorithm):
         float32
     :param stream_per_decision: deterministic planning derives its random stream from (``planning_seed``, env, decision)
         instead of reusing ``planning_seed`` at every decision
+    :param first_action_average: the executed first action is the mean of the first actions of this many best distinct
+        first codes (1: the best plan's, the paper's); see :class:`~sb3_tap.tap.planning.PlannerConfig`
     :param replan_every: execute this many actions of a plan before planning again (1: replan every step); the plans
         being executed travel in the ``state`` that ``predict`` returns (pass it back, as ``evaluate_policy`` does)
     :param planning_seed: seed of the planner under ``deterministic=True``
@@ -175,6 +177,7 @@ class TAP(OfflineAlgorithm):
         ood_threshold: str = "cumulative",
         float32_objective: bool = False,
         stream_per_decision: bool = False,
+        first_action_average: int = 1,
         replan_every: int = 1,
         planning_seed: int = 0,
         **kwargs: Any,
@@ -207,6 +210,7 @@ class TAP(OfflineAlgorithm):
             ood_threshold=ood_threshold,
             float32_objective=float32_objective,
             stream_per_decision=stream_per_decision,
+            first_action_average=first_action_average,
         )
         # handed to the policy when it is built (OfflineAlgorithm._restore_planning_state): it holds them from then on
         self._planning_state = PlanningState(planning, {"replan_every": replan_every, "planning_seed": planning_seed})
