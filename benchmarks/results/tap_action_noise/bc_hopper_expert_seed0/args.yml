@@ -1,0 +1,21 @@
+algo: bc
+datasets:
+- sb3tap/hopper/expert-v0
+env: sb3tap/hopper/expert-v0
+seed: 0
+profile: cpu
+tensorboard_log: null
+eval_freq: null
+eval_episodes: 0
+n_timesteps: null
+params: []
+log_folder: logs
+run_dir: benchmarks/results/tap_action_noise/bc_hopper_expert_seed0
+resume: null
+config_dir: null
+device: cpu
+threads: 1
+verbose: 1
+progress_bar: false
+download: false
+video_freq: null
