@@ -112,7 +112,13 @@ def test_the_committed_benchmark_model_keeps_its_saved_planning_settings() -> No
         saved = json.loads(archive.read("data"))
     assert "planner_config" in saved and "_planning_state" not in saved  # the old layout
     model = TAP.load(BENCHMARK_MODEL, device="cpu")
-    assert dataclasses.asdict(model.planning) == saved["planner_config"]["fields"]
+    loaded, saved_fields = dataclasses.asdict(model.planning), saved["planner_config"]["fields"]
+    assert {name: loaded[name] for name in saved_fields} == saved_fields
+    # settings added after the model was saved take their defaults, the behaviour the model was saved with
+    defaults = dataclasses.asdict(PlannerConfig())
+    assert {name: value for name, value in loaded.items() if name not in saved_fields} == {
+        name: defaults[name] for name in loaded if name not in saved_fields
+    }
     assert (model.replan_every, model.planning_seed) == (saved["replan_every"], saved["planning_seed"])
     assert "planner_config" not in vars(model)
     with pytest.warns(DeprecationWarning, match="TAP.planner_config is deprecated"):
