@@ -32,7 +32,7 @@ import torch
 
 from sb3_tap.baselines.bc import BC
 from sb3_tap.common.statistics import format_mean_se
-from sb3_tap.data.episodes import load_episodes
+from sb3_tap.data.episodes import EpisodeData, load_episodes
 from sb3_tap.data.scores import normalized_score
 from sb3_tap.tap import TAP
 from sb3_tap.zoo.runs import RunDir
@@ -80,9 +80,8 @@ def decoded_first_actions(tap: TAP, observations: np.ndarray) -> tuple[np.ndarra
     return torch.stack(actions).numpy(), probs.numpy()
 
 
-def decoder_deviations(bc: BC, tap: TAP, n_states: int, seed: int) -> dict[str, dict[str, float]]:
+def decoder_deviations(bc: BC, tap: TAP, episodes: EpisodeData, n_states: int, seed: int) -> dict[str, dict[str, float]]:
     """Normalised squared deviations of TAP's first-action summaries from BC's action and from the data's."""
-    episodes = load_episodes(tap.dataset_ids)
     observations = episodes.observations[episodes.observation_rows()]
     rng = np.random.default_rng(seed)
     rows = rng.choice(len(observations), n_states, replace=False)
@@ -125,9 +124,10 @@ def main() -> None:
     tap = TAP.load(RunDir(Path(args.tap_run)).require_run().final_model(), device="cpu")
     if list(bc.dataset_ids) != list(tap.dataset_ids):
         raise ValueError(f"expected BC and TAP trained on the same data, got {bc.dataset_ids} and {tap.dataset_ids}")
-    action_std = load_episodes(bc.dataset_ids).actions.std(axis=0)
+    episodes = load_episodes(bc.dataset_ids)
+    action_std = episodes.actions.std(axis=0)
     noise = [noisy_bc_scores(bc, sigma, action_std, args.episodes, args.seed) for sigma in args.sigmas]
-    deviations = decoder_deviations(bc, tap, args.states, args.seed)
+    deviations = decoder_deviations(bc, tap, episodes, args.states, args.seed)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "action_noise.json").write_text(json.dumps({"noise": noise, "deviations": deviations}, indent=1))
