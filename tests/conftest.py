@@ -23,6 +23,7 @@ import pytest
 import torch
 
 from sb3_tap.collect import env_dataset_name, env_spec_of, write_dataset
+from sb3_tap.common import precision
 
 SHARED_DATASETS = Path(__file__).resolve().parents[2] / "shared" / "datasets"
 
@@ -115,6 +116,14 @@ def single_torch_thread() -> Iterator[None]:
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(previous)
+
+
+@pytest.fixture
+def bfloat16_everywhere(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Run ``mixed_precision``'s bfloat16 paths even on a CPU that only emulates bfloat16 (slower there, but the same
+    code and the same results): without this, such a CPU trains and plans in float32 (``sb3_tap.common.precision``).
+    oneDNN's packed linears stay off where the CPU lacks bfloat16, since oneDNN refuses them there."""
+    monkeypatch.setattr(precision, "native_bfloat16", lambda device: True)
 
 
 @pytest.fixture(scope="session", autouse=True)

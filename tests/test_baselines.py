@@ -310,6 +310,7 @@ def test_antmaze_reward_shaping_scale_and_bias(tiny_dataset_id: str) -> None:
         IQL("MlpPolicy", tiny_dataset_id, reward_bias="minus one", **SMALL)
 
 
+@pytest.mark.usefixtures("bfloat16_everywhere")
 @pytest.mark.parametrize("algorithm", [IQL, CQL, TD3BC])
 def test_mixed_precision_runs(algorithm: type[OfflineAlgorithm], tiny_dataset_id: str) -> None:
     model = algorithm("MlpPolicy", tiny_dataset_id, mixed_precision=True, **SMALL)

@@ -220,6 +220,7 @@ KEYS = {
         "termination_penalty",
         "prior_start",
         "action_weight",
+        "first_action_weight",
         "max_grad_norm",
         "terminal_reward",
         "reward_stats",

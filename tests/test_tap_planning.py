@@ -206,6 +206,7 @@ def test_threshold_rule_changes_which_beams_survive_the_early_steps() -> None:
     assert not torch.equal(chosen["cumulative"], chosen["horizon"])
 
 
+@pytest.mark.usefixtures("bfloat16_everywhere")
 def test_float32_objective_gives_float32_log_probs_under_bf16_planning() -> None:
     observations = torch.randn(8, OBS_DIM)
     errors = {}

@@ -231,11 +231,15 @@ def test_replan_every_replans_only_the_envs_that_restart(tiny_dataset_id: str) -
         model.predict(observations, episode_start=np.array([True, False, True]))
 
 
+@pytest.mark.usefixtures("bfloat16_everywhere")
 def test_mixed_precision_trains_and_plans(tiny_dataset_id: str) -> None:
     model = tiny_tap(tiny_dataset_id, mixed_precision=True)
+    assert model.uses_bfloat16
     model.learn(20, log_interval=0)
+    assert model.policy._bf16_modules is None  # training drops the planner's copies; the next plan makes new ones
     action, _ = model.predict(np.zeros(model.policy.obs_dim, np.float32), deterministic=True)
     assert np.all(np.isfinite(action))
+    assert model.policy._bf16_modules is not None  # planned with bfloat16 copies
 
 
 def test_env_with_other_spaces_than_the_dataset_is_rejected(tiny_dataset_id: str) -> None:

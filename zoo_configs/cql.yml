@@ -47,7 +47,7 @@ profiles:
   cpu:
     default:
       n_timesteps: 12000
-      mixed_precision: true
+      mixed_precision: true   # float32 on CPUs without native bf16 (common/precision.py)
       policy_bc_steps: 480
       eval_freq: 1200
       checkpoint_freq: 1200

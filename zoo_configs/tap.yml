@@ -35,6 +35,7 @@ default: &locomotion
   #   warmup: 0.0                          # cosine only: warm-up updates (int) or fraction of each stage (float)
   #   termination_oversampling: 1.0        # >= 1: weight of windows that reach a true termination
   #   flag_truncations: true               # false: no past-end flag (and no flag loss) after time-limit truncations
+  #   first_action_weight: 1.0             # > 1: the first step's action error (the executed one) counts more
   policy_kwargs:
     n_layer: 4
     n_head: 4
@@ -139,6 +140,7 @@ profiles:
       prior_start: 0.6
       batch_size: 128
       mixed_precision: true   # bf16 autocast: 1.52x faster training (mixed_precision.md), bf16 weight copies for planning
+                              # (float32 on CPUs without native bf16, where bf16 is ~8x slower: common/precision.py)
       horizon: 15
       beam_width: 64
       expansion: 4

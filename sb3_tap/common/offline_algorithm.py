@@ -51,6 +51,7 @@ from stable_baselines3.common.vec_env import VecEnv, unwrap_vec_normalize
 from sb3_tap.common.callbacks import list_checkpoints
 from sb3_tap.common.model_files import ModelFileError, data_to_safe_json, read_model_file, write_model_file
 from sb3_tap.common.policies import DEPRECATED_PLANNING_NAMES, OfflinePolicy, PlanningPolicy
+from sb3_tap.common.precision import bfloat16_enabled, warn_if_emulated
 from sb3_tap.common.sampling import ArraySampler
 from sb3_tap.data import EpisodeData, EvaluationInfo, evaluation_info, load_episodes, recover_eval_env, resolve_datasets
 from sb3_tap.data.episodes import DatasetLike  # also imported from here by the algorithms
@@ -135,7 +136,8 @@ class OfflineAlgorithm(BaseAlgorithm):
     :param env: optional env, VecEnv or env id used for evaluation; its spaces must match the dataset's
     :param learning_rate: learning rate (constant or schedule of the remaining progress)
     :param batch_size: minibatch size of one gradient update
-    :param mixed_precision: run forward passes under ``torch.autocast`` with bfloat16 (CPU and CUDA)
+    :param mixed_precision: run forward passes under ``torch.autocast`` with bfloat16 (CPU and CUDA) where the device
+        has native bfloat16; float32, with a warning, where it would be emulated (:mod:`sb3_tap.common.precision`)
     :param policy_kwargs: extra arguments for the policy (network sizes, ...)
     :param stats_window_size: SB3 episode-statistics window
     :param tensorboard_log: tensorboard log directory (None: no tensorboard)
@@ -326,6 +328,7 @@ class OfflineAlgorithm(BaseAlgorithm):
             raise ValueError(f"expected a Box (continuous) action space, got {self.action_space}")
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)
+        warn_if_emulated(self.mixed_precision, self.device)
         self.policy = self._make_policy().to(self.device)
         self._restore_planning_state()
 
@@ -340,9 +343,15 @@ class OfflineAlgorithm(BaseAlgorithm):
         if seed is not None and isinstance(policy, OfflinePolicy):
             policy.reseed(seed)
 
+    @property
+    def uses_bfloat16(self) -> bool:
+        """Whether ``mixed_precision`` is on and the device has native bfloat16 (float32 otherwise: see
+        :mod:`sb3_tap.common.precision`)."""
+        return bfloat16_enabled(self.mixed_precision, self.device)
+
     def autocast(self) -> AbstractContextManager:
-        """``torch.autocast`` to bfloat16 when ``mixed_precision`` is on, else a no-op context."""
-        if not self.mixed_precision:
+        """``torch.autocast`` to bfloat16 when :attr:`uses_bfloat16`, else a no-op context."""
+        if not self.uses_bfloat16:
             return nullcontext()
         return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16)
 

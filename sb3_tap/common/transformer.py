@@ -18,6 +18,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from sb3_tap.common.precision import native_bfloat16
+
 ModuleT = TypeVar("ModuleT", bound=nn.Module)
 
 
@@ -268,6 +270,7 @@ class CausalTransformer(nn.Module):
 def _packed_linears_available() -> bool:
     return (
         torch.backends.mkldnn.is_available()
+        and native_bfloat16("cpu")  # oneDNN refuses to pack bfloat16 weights without it
         and hasattr(torch.ops.mkldnn, "_linear_pointwise")
         and hasattr(torch.ops.mkldnn, "_reorder_linear_weight")
     )

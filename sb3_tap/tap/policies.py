@@ -13,6 +13,7 @@ from gymnasium import spaces
 from stable_baselines3.common.type_aliases import Schedule
 
 from sb3_tap.common.policies import PlanningPolicy, discount_fixed_after_training
+from sb3_tap.common.precision import bfloat16_enabled
 from sb3_tap.common.settings import is_integer
 from sb3_tap.common.transformer import TransformerConfig, configure_adamw, pack_linears_for_cpu_inference
 from sb3_tap.data import NormalizationStats, TokenLayout
@@ -62,7 +63,7 @@ class TAPPolicy(PlanningPolicy):
     :param betas: AdamW betas
     :param planning: planner settings (horizon, beam width, ...; :meth:`set_planning` changes them)
     :param planning_seed: seed of the planner's draws under ``deterministic=True``
-    :param mixed_precision: plan under bfloat16 autocast
+    :param mixed_precision: plan with bfloat16 copies of the networks (where the device has native bfloat16)
     :param replan_every: actions of a plan each env executes before it plans again (1: replan every step)
     :param planner: deprecated name of ``planning`` (policy files saved before the rename)
     """
@@ -216,9 +217,10 @@ class TAPPolicy(PlanningPolicy):
     # -- planning -----------------------------------------------------------------------------------------------------
 
     def make_planner(self) -> LatentPlanner:
-        """A planner over the current weights (bfloat16 copies of them under ``mixed_precision``)."""
+        """A planner over the current weights (bfloat16 copies of them under ``mixed_precision``, where the device has
+        native bfloat16)."""
         vqvae, prior = self.vqvae, self.prior
-        if self.mixed_precision:
+        if bfloat16_enabled(self.mixed_precision, self.device):
             # Casting once per weight update, not inside every matmul of every plan as autocast does (measured: the
             # casts were a fifth of the planning time); training invalidates the copies. Their linears' weights are
             # also packed once for oneDNN (see PackedLinear).

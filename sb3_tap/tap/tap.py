@@ -50,7 +50,11 @@ LOSS_WEIGHTINGS = ("group", "column")
 
 
 def _check_training_options(
-    learning_rate: float | Schedule, learning_rate_schedule: str, warmup: float | int, termination_oversampling: float
+    learning_rate: float | Schedule,
+    learning_rate_schedule: str,
+    warmup: float | int,
+    termination_oversampling: float,
+    first_action_weight: float,
 ) -> None:
     check_choice("learning_rate_schedule", learning_rate_schedule, LR_SCHEDULES)
     check_warmup(warmup)
@@ -63,6 +67,8 @@ def _check_training_options(
         )
     if not is_number(termination_oversampling) or not math.isfinite(termination_oversampling) or termination_oversampling < 1:
         raise ValueError(f"termination_oversampling must be a finite number >= 1, got {termination_oversampling!r}")
+    if not is_number(first_action_weight) or not math.isfinite(first_action_weight) or first_action_weight <= 0:
+        raise ValueError(f"first_action_weight must be a finite number > 0, got {first_action_weight!r}")
 
 
 class TAP(OfflineAlgorithm):
@@ -80,6 +86,9 @@ class TAP(OfflineAlgorithm):
     :param termination_penalty: reward added at true terminations (-100 for locomotion, None for Adroit/AntMaze)
     :param prior_start: update at which the prior stage starts: an int, or a fraction of the first ``learn``'s total
     :param action_weight: weight of the action reconstruction loss
+    :param first_action_weight: extra weight of the action error at each window's first step, the step the planner
+        executes (the decoder is conditioned on the current state there): that step's action error counts this many
+        times in the action loss, the other steps once (1: every step alike, the paper's and the reference's)
     :param commitment_weight: weight of the VQ commitment loss
     :param max_grad_norm: gradient-norm clip
     :param terminal_reward: how ``termination_penalty`` meets the reward of a true terminal step: "add" it (default) or
@@ -156,6 +165,7 @@ class TAP(OfflineAlgorithm):
         termination_penalty: float | None = None,
         prior_start: float | int = 0.5,
         action_weight: float = 5.0,
+        first_action_weight: float = 1.0,
         commitment_weight: float = 1.0,
         max_grad_norm: float = 1.0,
         terminal_reward: str = "add",
@@ -192,7 +202,8 @@ class TAP(OfflineAlgorithm):
         check_choice("loss_weighting", loss_weighting, LOSS_WEIGHTINGS)
         if not isinstance(flag_truncations, bool | np.bool_):
             raise ValueError(f"flag_truncations must be True or False, got {flag_truncations!r}")
-        _check_training_options(learning_rate, learning_rate_schedule, warmup, termination_oversampling)
+        _check_training_options(learning_rate, learning_rate_schedule, warmup, termination_oversampling, first_action_weight)
+        self.first_action_weight = first_action_weight
         self.terminal_reward, self.reward_stats, self.loss_weighting = terminal_reward, reward_stats, loss_weighting
         self.learning_rate_schedule, self.warmup = learning_rate_schedule, warmup
         self.termination_oversampling, self.flag_truncations = termination_oversampling, bool(flag_truncations)
@@ -390,16 +401,21 @@ class TAP(OfflineAlgorithm):
             columns = slices[name]
             error = (reconstruction[..., columns] - tokens[..., columns]).pow(2).mean(-1)
             losses[name] = (error * mask).sum() / n_real
+        # the planner executes only the first step's action: first_action_weight counts its error more (1: no change)
+        step_weights = torch.ones(tokens.shape[1], device=tokens.device)
+        step_weights[0] = self.first_action_weight
         if self.loss_weighting == "group":
-            reconstruction_loss = (
-                losses["observation"] + self.action_weight * losses["action"] + losses["reward"] + losses["value"]
-            )
+            action_loss = losses["action"]
+            if self.first_action_weight != 1:
+                error = (reconstruction[..., slices["action"]] - tokens[..., slices["action"]]).pow(2).mean(-1)
+                action_loss = (error * step_weights * mask).sum() / n_real
+            reconstruction_loss = losses["observation"] + self.action_weight * action_loss + losses["reward"] + losses["value"]
         else:
             # one mean over the s, a, r, V columns of every real token, a weighted: a wide state no longer counts as
             # much as the single reward column
             columns = slice(0, slices["value"].stop)
-            weights = torch.ones(columns.stop, device=tokens.device)
-            weights[slices["action"]] = self.action_weight
+            weights = torch.ones(tokens.shape[1], columns.stop, device=tokens.device)
+            weights[:, slices["action"]] = self.action_weight * step_weights[:, None]
             error = ((reconstruction[..., columns] - tokens[..., columns]).pow(2) * weights).mean(-1)
             reconstruction_loss = (error * mask).sum() / n_real
         flag = slices["flag"]
