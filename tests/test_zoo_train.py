@@ -194,6 +194,7 @@ def test_resume_after_interruption(
     result = json.loads(run.result_file.read_text())
     assert result["n_timesteps"] == 30
     assert result["session_updates"] == 10  # only the updates after the checkpoint were done again
+    assert result["bfloat16"] is False  # what the run trained in (no mixed_precision here)
     with np.load(run.evaluations_file) as data:
         assert list(data["timesteps"]) == [10, 20, 30]
         np.testing.assert_array_equal(data["results"][:2], before)  # earlier evaluations kept

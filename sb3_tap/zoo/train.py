@@ -391,6 +391,8 @@ def _result(plan: _Plan, model: Any, evaluation: Any, wall: float, updates: int)
         "session_wall_s": round(wall, 2),
         "session_updates": updates,
         "completed_at": time.strftime("%Y-%m-%d %H:%M:%S"),
+        # mixed_precision trains in bfloat16 only where the device has it natively (sb3_tap.common.precision)
+        "bfloat16": bool(getattr(model, "uses_bfloat16", False)),
     }
     if evaluation is not None and evaluation.evaluations_results:
         scores = evaluation.evaluations_scores[-1] if evaluation.evaluations_scores else None
