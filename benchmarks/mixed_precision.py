@@ -70,10 +70,30 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--work-dir", type=Path, default=Path("logs/benchmark_mixed_precision"))
     parser.add_argument("--out-name", default="mixed_precision", help="file name (no suffix) under benchmarks/results/")
+    parser.add_argument("--matmul-only", action="store_true", help="only time the matmul, in both precisions")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     native = precision_module.native_bfloat16("cpu")
     matmuls = {name: matmul_ms(dtype) for name, dtype in (("fp32", torch.float32), ("bf16", torch.bfloat16))}
+    matmul_line = (
+        f"One (1920 x 512) @ (512 x 2048) matmul: fp32 {matmuls['fp32']:.1f} ms, bf16 {matmuls['bf16']:.1f} ms"
+        f" ({matmuls['bf16'] / matmuls['fp32']:.2f}x the time)."
+    )
+    native_line = f"This CPU has native bfloat16 (oneDNN): {'yes' if native else 'no: bf16 is emulated'}."
+    if args.matmul_only:
+        RESULTS.mkdir(exist_ok=True)
+        lines = [
+            "# bfloat16 against float32: one matmul",
+            "",
+            f"`python benchmarks/mixed_precision.py --matmul-only --out-name {args.out_name}`: {args.threads} torch"
+            f" thread(s), torch {torch.__version__}, 1-min load {os.getloadavg()[0]:.1f} at write time (2 shared cores).",
+            "",
+            native_line,
+            matmul_line,
+        ]
+        (RESULTS / f"{args.out_name}.md").write_text("\n".join(lines) + "\n")
+        print("\n".join(lines))
+        return
     if not native:  # measure the emulated bfloat16 the package would otherwise avoid
         precision_module.native_bfloat16 = lambda device: True
     runs = {}
@@ -97,9 +117,8 @@ def main() -> None:
         f"same seed, the first 60% of the updates on the VQ-VAE, then the prior; {args.threads} torch thread(s), "
         f"torch {torch.__version__}, 1-min load {os.getloadavg()[0]:.1f} at write time (2 shared cores).",
         "",
-        f"This CPU has native bfloat16 (oneDNN): {'yes' if native else 'no: the bf16 run is emulated bfloat16, forced'}.",
-        f"One (1920 x 512) @ (512 x 2048) matmul: fp32 {matmuls['fp32']:.1f} ms, bf16 {matmuls['bf16']:.1f} ms"
-        f" ({matmuls['bf16'] / matmuls['fp32']:.2f}x the time).",
+        native_line + ("" if native else " The bf16 run forces it."),
+        matmul_line,
         "",
         f"Speed: fp32 {fp32_rate:.2f} updates/s, bf16 {bf16_rate:.2f} updates/s ({bf16_rate / fp32_rate:.2f}x).",
         "",

@@ -140,7 +140,7 @@ profiles:
       prior_start: 0.6
       batch_size: 128
       mixed_precision: true   # bf16 autocast: 1.52x faster training (mixed_precision.md), bf16 weight copies for planning
-                              # (float32 on CPUs without native bf16, where bf16 is ~8x slower: common/precision.py)
+                              # (float32 on CPUs without native bf16, where bf16 is ~9x slower: common/precision.py)
       horizon: 15
       beam_width: 64
       expansion: 4

@@ -2,7 +2,8 @@
 
 bfloat16 autocast pays only where the hardware has bfloat16 matmuls. CPUs without them (no AVX512-BF16, AMX or
 AVX-NE-CONVERT, and oneDNN's bfloat16 path also needs AVX512BW/VL/DQ) emulate it: on an AMD EPYC with AVX2 only, a
-(1920 x 512) @ (512 x 2048) matmul on one thread took 669 ms in bfloat16 against 81 ms in float32 (8.3x slower), and
+(1920 x 512) @ (512 x 2048) matmul on one thread took 433 ms in bfloat16 against 46 ms in float32, 9.4x slower
+(``python benchmarks/mixed_precision.py --matmul-only``, ``benchmarks/results/mixed_precision_matmul_avx2.md``), and
 oneDNN's packed bfloat16 linears are refused outright. There ``mixed_precision=True`` runs in float32 instead (with a
 warning): the setting means "bfloat16 where it is faster", as the package's ``cpu`` profiles use it.
 """
@@ -37,6 +38,6 @@ def warn_if_emulated(mixed_precision: bool, device: torch.device | str) -> None:
         warnings.warn(
             f"mixed_precision=True, but {torch.device(device)} has no native bfloat16 (oneDNN's bfloat16 path needs "
             "AVX512-BF16, AMX or AVX-NE-CONVERT, or AVX512BW/VL/DQ; CUDA needs compute capability 8.0), where bfloat16 "
-            "is emulated and ~8x slower than float32: this model trains and plans in float32 here",
+            "is emulated and ~9x slower than float32: this model trains and plans in float32 here",
             stacklevel=3,
         )
