@@ -3,11 +3,10 @@ a warning; and oneDNN's packed bfloat16 linears stay off there (oneDNN refuses t
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 import pytest
 import torch
+from tiny_models import tiny_settings
 from torch import nn
 
 from sb3_tap.baselines.cql import CQL
@@ -15,17 +14,8 @@ from sb3_tap.common import precision, transformer
 from sb3_tap.common.offline_algorithm import OfflineAlgorithm
 from sb3_tap.tap import TAP
 
-TAP_SETTINGS: dict[str, Any] = dict(
-    policy_kwargs=dict(n_layer=1, n_head=2, n_embd=32, code_dim=16, n_codes=16, dropout=0.0),
-    batch_size=32,
-    sequence_length=12,
-    horizon=6,
-    beam_width=4,
-    expansion=2,
-    prior_start=6,
-)
-CQL_SETTINGS: dict[str, Any] = dict(policy_kwargs={"net_arch": [32, 32]}, batch_size=64, policy_bc_steps=2)
-SETTINGS = {TAP: TAP_SETTINGS, CQL: CQL_SETTINGS}
+# TAP reaches its prior stage within the tests' 10 updates; CQL's BC warm start ends within them
+SETTINGS = {TAP: tiny_settings(TAP, prior_start=6), CQL: tiny_settings(CQL, policy_bc_steps=2)}
 
 
 @pytest.fixture
@@ -40,11 +30,11 @@ def test_mixed_precision_without_native_bfloat16_trains_exactly_like_float32(
     algorithm: type[OfflineAlgorithm], tiny_dataset_id: str
 ) -> None:
     with pytest.warns(UserWarning, match="has no native bfloat16.*trains and plans in float32 here"):
-        mixed = algorithm("MlpPolicy", tiny_dataset_id, mixed_precision=True, seed=0, **SETTINGS[algorithm])
+        mixed = algorithm("MlpPolicy", tiny_dataset_id, mixed_precision=True, **SETTINGS[algorithm])
     assert mixed.mixed_precision and not mixed.uses_bfloat16  # the setting is kept (saved), float32 is used
     mixed.learn(10, log_interval=0)
     # built after the first has trained: construction seeds torch's global stream, which CQL's action samples draw from
-    plain = algorithm("MlpPolicy", tiny_dataset_id, mixed_precision=False, seed=0, **SETTINGS[algorithm])
+    plain = algorithm("MlpPolicy", tiny_dataset_id, mixed_precision=False, **SETTINGS[algorithm])
     plain.learn(10, log_interval=0)
     for (name, a), b in zip(mixed.policy.state_dict().items(), plain.policy.state_dict().values(), strict=True):
         torch.testing.assert_close(a, b, rtol=0, atol=0, msg=name)
@@ -58,11 +48,11 @@ def test_mixed_precision_without_native_bfloat16_trains_exactly_like_float32(
 
 def test_mixed_precision_with_native_bfloat16_uses_it(tiny_dataset_id: str, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(precision, "native_bfloat16", lambda device: True)
-    model = TAP("MlpPolicy", tiny_dataset_id, mixed_precision=True, seed=0, **TAP_SETTINGS)
+    model = TAP("MlpPolicy", tiny_dataset_id, mixed_precision=True, **SETTINGS[TAP])
     assert model.uses_bfloat16
     with model.autocast():
         assert torch.is_autocast_enabled("cpu") and torch.get_autocast_dtype("cpu") == torch.bfloat16
-    assert not TAP("MlpPolicy", tiny_dataset_id, seed=0, **TAP_SETTINGS).uses_bfloat16  # mixed_precision=False
+    assert not TAP("MlpPolicy", tiny_dataset_id, **SETTINGS[TAP]).uses_bfloat16  # mixed_precision=False
 
 
 def test_packed_linears_are_left_out_without_native_bfloat16(monkeypatch: pytest.MonkeyPatch) -> None:

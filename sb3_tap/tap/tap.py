@@ -396,19 +396,18 @@ class TAP(OfflineAlgorithm):
         reconstruction = out.reconstruction.float()
         slices = self.policy.layout.slices()
         n_real = mask.sum().clamp(min=1.0)
-        losses = {}
+        losses, errors = {}, {}
         for name in ("observation", "action", "reward", "value"):
             columns = slices[name]
-            error = (reconstruction[..., columns] - tokens[..., columns]).pow(2).mean(-1)
-            losses[name] = (error * mask).sum() / n_real
+            errors[name] = (reconstruction[..., columns] - tokens[..., columns]).pow(2).mean(-1)
+            losses[name] = (errors[name] * mask).sum() / n_real
         # the planner executes only the first step's action: first_action_weight counts its error more (1: no change)
         step_weights = torch.ones(tokens.shape[1], device=tokens.device)
         step_weights[0] = self.first_action_weight
         if self.loss_weighting == "group":
             action_loss = losses["action"]
             if self.first_action_weight != 1:
-                error = (reconstruction[..., slices["action"]] - tokens[..., slices["action"]]).pow(2).mean(-1)
-                action_loss = (error * step_weights * mask).sum() / n_real
+                action_loss = (errors["action"] * step_weights * mask).sum() / n_real
             reconstruction_loss = losses["observation"] + self.action_weight * action_loss + losses["reward"] + losses["value"]
         else:
             # one mean over the s, a, r, V columns of every real token, a weighted: a wide state no longer counts as
