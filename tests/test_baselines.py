@@ -19,8 +19,8 @@ from stable_baselines3.common.logger import KVWriter, Logger
 from stable_baselines3.common.monitor import Monitor
 
 from sb3_tap.baselines import BC, CQL, IQL, TD3BC
-from sb3_tap.baselines.iql import expectile_loss
 from sb3_tap.collect import write_dataset
+from sb3_tap.common.expectile import expectile_loss
 from sb3_tap.common.mlp import GaussianActor, QNetworks
 from sb3_tap.common.offline_algorithm import OfflineAlgorithm
 from sb3_tap.data import load_episodes

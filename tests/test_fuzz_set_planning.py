@@ -127,6 +127,7 @@ VALID: dict[type[OfflineAlgorithm], dict[str, st.SearchStrategy[Any]]] = {
         "stream_per_decision": FLAGS,
         "deduplicate": FLAGS,
         "first_action_average": integers(1, 20),
+        "bootstrap": st.just("decoded"),  # "critic" needs a critic, which the tiny model has not: an invalid change
         "planning_seed": SEEDS,
     },
     TT: {

@@ -246,6 +246,10 @@ def test_resume_with_every_option_continues_exactly(tiny_dataset_id: str, tmp_pa
         termination_oversampling=5.0,
         flag_truncations=False,
         first_action_weight=3.0,
+        value_critic=True,
+        critic_expectile=0.8,
+        critic_updates=3,
+        critic_batch_size=16,
     )
     uninterrupted, rates = tiny_tap(tiny_dataset_id, **settings), RecordRates()
     uninterrupted.learn(20, log_interval=0, callback=rates)
@@ -257,6 +261,12 @@ def test_resume_with_every_option_continues_exactly(tiny_dataset_id: str, tmp_pa
         assert getattr(resumed, name) == settings[name], name
     assert (resumed.termination_oversampling, resumed.flag_truncations) == (5.0, False)
     assert resumed.first_action_weight == 3.0
+    assert (resumed.value_critic, resumed.critic_expectile, resumed.critic_updates, resumed.critic_batch_size) == (
+        True,
+        0.8,
+        3,
+        16,
+    )
     resumed_rates = RecordRates()
     resumed.learn(10, log_interval=0, reset_num_timesteps=False, callback=resumed_rates)
     assert resumed_rates.rates == rates.rates[10:]  # the same schedule, continued

@@ -36,6 +36,8 @@ default: &locomotion
   #   termination_oversampling: 1.0        # >= 1: weight of windows that reach a true termination
   #   flag_truncations: true               # false: no past-end flag (and no flag loss) after time-limit truncations
   #   first_action_weight: 1.0             # > 1: the first step's action error (the executed one) counts more
+  #   value_critic: false                  # true: also train an expectile value critic (IQL's V, Q) on transitions
+  #   bootstrap: decoded                   # decoded | critic (plan with that critic's V at the last decoded state)
   policy_kwargs:
     n_layer: 4
     n_head: 4

@@ -24,6 +24,7 @@ from stable_baselines3.common.type_aliases import Schedule
 from stable_baselines3.common.utils import polyak_update
 from torch import nn
 
+from sb3_tap.common.expectile import expectile_loss, td_target, twin_q_loss
 from sb3_tap.common.mlp import (
     DeterministicActor,
     GaussianActor,
@@ -36,16 +37,6 @@ from sb3_tap.common.mlp import (
 from sb3_tap.common.policies import OfflinePolicy
 from sb3_tap.common.transition_algorithm import TransitionOfflineAlgorithm
 from sb3_tap.common.updates import gradient_step
-
-
-def expectile_loss(diff: torch.Tensor, expectile: float) -> torch.Tensor:
-    """Asymmetric squared loss ``|expectile - 1(diff < 0)| * diff^2`` (mean), with ``diff = target - prediction``.
-
-    :param diff: residuals
-    :param expectile: in (0, 1); 0.5 is the mean squared error (up to a factor), values near 1 approach the maximum
-    """
-    weight = torch.where(diff < 0, 1.0 - expectile, expectile)
-    return (weight * diff.pow(2)).mean()
 
 
 class IQLPolicy(OfflinePolicy):
@@ -228,10 +219,10 @@ class IQL(TransitionOfflineAlgorithm):
         :param batch: the minibatch
         :param next_value: ``V(s')`` of the updated value
         """
-        td_target = batch["rewards"] + self.gamma * (1.0 - batch["terminations"]) * next_value
+        target = td_target(batch["rewards"], batch["terminations"], next_value, self.gamma)
         with self.autocast():
             q_values = self.policy.critic(batch["observations"], batch["actions"]).float()
-            critic_loss = (q_values - td_target).pow(2).mean(dim=1).sum()
+            critic_loss = twin_q_loss(q_values, target)
         gradient_step(self.policy.critic_optimizer, critic_loss)
         return q_values, critic_loss
 

@@ -8,7 +8,8 @@ the objective (Eq. 4) scores it:
 with r and V de-normalised and the threshold chosen by ``ood_threshold`` (:data:`OOD_THRESHOLDS`). V_t excludes r_t
 (the data layer's convention), so the bootstrap of a trajectory of m decoded steps is gamma^m V_(m-1) and every planned
 reward is counted exactly once. Steps the decoder flags as past the episode end (flag probability >= 0.5, and every
-step after one) contribute no reward and no bootstrap.
+step after one) contribute no reward and no bootstrap. With ``bootstrap="critic"`` the last decoded step's reward and
+decoded value give way to a learned V(s_(m-1)) of its decoded state (:data:`BOOTSTRAPS`).
 
 The prior and the decoder are causal, so extending a candidate never changes what was decoded before: with
 ``use_cache`` both keep key/value caches across beam steps (reordered when beams are re-selected) and only the new code
@@ -22,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import torch
 import torch.nn.functional as F
@@ -30,6 +32,9 @@ from sb3_tap.common.settings import check_setting_types
 from sb3_tap.common.transformer import KVCache
 from sb3_tap.tap.prior import LatentPrior
 from sb3_tap.tap.vqvae import DecodingContext, TrajectoryVQVAE
+
+if TYPE_CHECKING:
+    from sb3_tap.common.expectile import ExpectileCritic
 
 PLANNERS = ("beam", "prior", "uniform")
 
@@ -43,6 +48,16 @@ PLANNERS = ("beam", "prior", "uniform")
 #:   code was drawn from: the penalty acts on codes more than a factor beta less likely than a typical draw of the
 #:   prior, whatever the prior's own spread (a peaked prior gets a strict threshold, a flat one a loose one).
 OOD_THRESHOLDS = ("cumulative", "horizon", "entropy")
+
+#: What a candidate of m decoded steps is worth after its planned rewards:
+#:
+#: - ``"decoded"``: ``gamma^m V_(m-1)``, the value column the decoder reconstructs (the paper's): the behaviour's own
+#:   discounted return-to-go, as the code encodes it.
+#: - ``"critic"``: ``gamma^(m-1) V_critic(s_(m-1))`` in place of the last step's reward and that value (both estimate the
+#:   return from s_(m-1)), with V_critic the model's expectile value critic (``TAP(value_critic=True)``) at the decoded
+#:   state: an upper expectile of the returns the data shows from there, so a future the behaviour often falls from but
+#:   need not is worth what its better continuations earn.
+BOOTSTRAPS = ("decoded", "critic")
 
 
 @dataclass
@@ -79,6 +94,8 @@ class PlannerConfig:
         several good first codes averages some of it out. Distinct codes, not the best candidates: those mostly share
         the best plan's first code. 1: the best plan's own first action (the paper's; the default). The rest of the
         plan is the best plan's either way
+    :param bootstrap: the value after a candidate's decoded steps, one of :data:`BOOTSTRAPS`: "decoded" (the paper's)
+        or "critic" (the model's expectile value critic at the last decoded state)
     """
 
     horizon: int = 15
@@ -96,6 +113,7 @@ class PlannerConfig:
     stream_per_decision: bool = False
     deduplicate: bool = True
     first_action_average: int = 1
+    bootstrap: str = "decoded"
 
     def validate(self, latent_step: int, n_codes: int, sequence_length: int) -> None:
         """Raise a ValueError naming expected and given for settings the model cannot plan with."""
@@ -113,6 +131,8 @@ class PlannerConfig:
             raise ValueError(f"planner must be one of {PLANNERS}, got {self.planner!r}")
         if self.ood_threshold not in OOD_THRESHOLDS:
             raise ValueError(f"ood_threshold must be one of {OOD_THRESHOLDS}, got {self.ood_threshold!r}")
+        if self.bootstrap not in BOOTSTRAPS:
+            raise ValueError(f"bootstrap must be one of {BOOTSTRAPS}, got {self.bootstrap!r}")
         if self.horizon < latent_step or self.horizon % latent_step != 0:
             raise ValueError(f"horizon must be a positive multiple of latent_step={latent_step}, got {self.horizon}")
         if self.horizon > sequence_length:
@@ -308,6 +328,7 @@ class LatentPlanner:
     :param token_mean: per-column mean to de-normalise decoded tokens (token_dim,)
     :param token_std: per-column std to de-normalise decoded tokens (token_dim,)
     :param config: planner settings
+    :param critic: the value critic ``bootstrap="critic"`` plans with (on normalised states, values in reward units)
     """
 
     def __init__(
@@ -317,9 +338,12 @@ class LatentPlanner:
         token_mean: torch.Tensor,
         token_std: torch.Tensor,
         config: PlannerConfig,
+        critic: ExpectileCritic | None = None,
     ) -> None:
         config.validate(vqvae.latent_step, prior.n_codes, vqvae.sequence_length)
-        self.vqvae, self.prior, self.config = vqvae, prior, config
+        if config.bootstrap == "critic" and critic is None:
+            raise ValueError("bootstrap='critic' needs the model's value critic: expected critic=ExpectileCritic, got None")
+        self.vqvae, self.prior, self.config, self.critic = vqvae, prior, config, critic
         self.token_mean, self.token_std = token_mean, token_std
         # the objective's columns of the decoder head, in float32 under float32_objective (see the config)
         self.objective_head = vqvae.objective_head(token_mean, token_std, float32=config.float32_objective)
@@ -437,7 +461,13 @@ class LatentPlanner:
         config, latent_step = self.config, self.vqvae.latent_step
         new_steps = self.objective_head(candidates.features)[candidates.ids]
         ret, alive, value = self._accumulate(new_steps, t, search.step_discounts, candidates.parent, rows.ret, rows.alive)
-        predicted = ret + config.discount ** ((t + 1) * latent_step) * value * alive
+        n_steps = (t + 1) * latent_step
+        if config.bootstrap == "critic":
+            # V(s_(m-1)) replaces r_(m-1) + gamma V_(m-1): ret holds gamma^(m-1) r_(m-1) (times alive) of the last step
+            bootstrap = config.discount ** (n_steps - 1) * (self._critic_values(search, candidates) - new_steps[:, -1, 0])
+        else:
+            bootstrap = config.discount**n_steps * value
+        predicted = ret + bootstrap * alive
         threshold = self._ood_threshold(t, search.n_codes, search.log_beta, candidates.typical)
         candidates.ret, candidates.alive, candidates.predicted = ret, alive, predicted
         candidates.objective = predicted + config.ood_weight * candidates.log_prob.clamp(max=threshold)
@@ -522,6 +552,13 @@ class LatentPlanner:
         flag = self.vqvae.layout.flag_column
         steps = torch.cat([steps[..., :flag], torch.sigmoid(steps[..., flag : flag + 1])], dim=-1)
         return steps * self.token_std + self.token_mean
+
+    def _critic_values(self, search: _Search, candidates: _Candidates) -> torch.Tensor:
+        """The critic's V at every candidate's last decoded state (computed once per distinct candidate)."""
+        assert self.critic is not None and candidates.features is not None
+        first = candidates.id_candidates
+        last = self.vqvae.features_to_steps(candidates.features[:, -1:], search.observation[candidates.env[first]])
+        return self.critic.value(last[:, 0, self.vqvae.layout.observation].float())[candidates.ids]
 
     # -- the prior and the objective's parts ----------------------------------------------------------------------------
 

@@ -12,6 +12,7 @@ import torch
 from gymnasium import spaces
 from stable_baselines3.common.type_aliases import Schedule
 
+from sb3_tap.common.expectile import ExpectileCritic
 from sb3_tap.common.policies import PlanningPolicy, discount_fixed_after_training
 from sb3_tap.common.precision import bfloat16_enabled
 from sb3_tap.common.settings import is_integer
@@ -65,6 +66,10 @@ class TAPPolicy(PlanningPolicy):
     :param planning_seed: seed of the planner's draws under ``deterministic=True``
     :param mixed_precision: plan with bfloat16 copies of the networks (where the device has native bfloat16)
     :param replan_every: actions of a plan each env executes before it plans again (1: replan every step)
+    :param value_critic: also hold an :class:`~sb3_tap.common.expectile.ExpectileCritic` (V(s) by expectile
+        regression on the dataset's transitions; the planner bootstraps with it under ``bootstrap="critic"``)
+    :param critic_net_arch: hidden sizes of the critic's Q and V networks (IQL's 256 x 256 by default)
+    :param critic_learning_rate: Adam learning rate of the critic's Q and V networks
     :param planner: deprecated name of ``planning`` (policy files saved before the rename)
     """
 
@@ -98,6 +103,9 @@ class TAPPolicy(PlanningPolicy):
         planning_seed: int = 0,
         mixed_precision: bool = False,
         replan_every: int = 1,
+        value_critic: bool = False,
+        critic_net_arch: list[int] | None = None,
+        critic_learning_rate: float = 3e-4,
         planner: PlannerConfig | None = None,
     ) -> None:
         if planner is not None:
@@ -144,6 +152,17 @@ class TAPPolicy(PlanningPolicy):
         self.register_buffer("token_std", torch.ones(token_dim))
         self.optimizer = configure_adamw(self.vqvae, lr_schedule(1), weight_decay, betas)
         self.prior_optimizer = configure_adamw(self.prior, lr_schedule(1), weight_decay, betas)
+        if critic_net_arch is not None and (
+            not isinstance(critic_net_arch, list | tuple) or not all(is_integer(n) and n >= 1 for n in critic_net_arch)
+        ):
+            raise ValueError(f"critic_net_arch must be a list of positive layer sizes, got {critic_net_arch!r}")
+        self.value_critic, self.critic_learning_rate = bool(value_critic), critic_learning_rate
+        self.critic_net_arch = [int(n) for n in critic_net_arch] if critic_net_arch is not None else [256, 256]
+        self.critic: ExpectileCritic | None = None
+        if self.value_critic:  # built last: the VQ-VAE and the prior get the same initial weights with or without it
+            self.critic = ExpectileCritic(self.obs_dim, self.action_dim, self.critic_net_arch)
+            self.critic_q_optimizer = torch.optim.Adam(self.critic.q.parameters(), lr=critic_learning_rate)
+            self.critic_v_optimizer = torch.optim.Adam(self.critic.v.parameters(), lr=critic_learning_rate)
         self._random_generators: torch.Generator | None = None
         self._decisions = np.zeros(0, dtype=np.int64)  # decisions made so far in each env's episode (stream_per_decision)
         self._bf16_modules: tuple[TrajectoryVQVAE, LatentPrior] | None = None
@@ -159,6 +178,9 @@ class TAPPolicy(PlanningPolicy):
             planning_seed=self.planning_seed,
             mixed_precision=self.mixed_precision,
             replan_every=self.replan_every,
+            value_critic=self.value_critic,
+            critic_net_arch=self.critic_net_arch,
+            critic_learning_rate=self.critic_learning_rate,
         )
         return data
 
@@ -186,6 +208,11 @@ class TAPPolicy(PlanningPolicy):
         if not isinstance(config, PlannerConfig):
             raise ValueError(f"expected PlannerConfig planning settings, got {type(config).__name__}")
         config.validate(self.vqvae.latent_step, self.prior.n_codes, self.vqvae.sequence_length)
+        if config.bootstrap == "critic" and self.critic is None:
+            raise ValueError(
+                "bootstrap='critic' plans with the value critic, but this model was trained without one: expected a "
+                "model trained with TAP(value_critic=True), got value_critic=False (use bootstrap='decoded')"
+            )
         check_replan_every(extras["replan_every"], config.horizon)
         super().check_planning(config, extras)
 
@@ -232,7 +259,7 @@ class TAPPolicy(PlanningPolicy):
             vqvae, prior = self._bf16_modules
             if self.planning.float32_objective:
                 prior = self.prior  # the penalty's log-probabilities in float32 (see PlannerConfig.float32_objective)
-        return LatentPlanner(vqvae, prior, self.token_mean, self.token_std, self.planning)
+        return LatentPlanner(vqvae, prior, self.token_mean, self.token_std, self.planning, critic=self.critic)
 
     def set_training_mode(self, mode: bool) -> None:
         if mode:

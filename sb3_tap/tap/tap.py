@@ -5,6 +5,10 @@ Training has the paper's two stages, counted in gradient updates by ``learn``:
    past-end flag, commitment loss), until update ``prior_start``;
 2. the prior on the codes the frozen encoder gives every window (cross-entropy over K).
 
+With ``value_critic=True`` an expectile value critic (IQL's V and twin Q, :mod:`sb3_tap.common.expectile`) also trains on
+the dataset's transitions through both stages (``critic_updates`` per update, its own networks and optimizers, the
+rewards the windows hold); the planner bootstraps with it under ``bootstrap="critic"``.
+
 ``predict`` plans in the latent space (beam search by default) and executes the first action of the best plan
 (or the next ``replan_every`` actions of it, carried between calls in SB3's ``state``: see :meth:`TAPPolicy.predict`).
 The planning settings are one object, the policy's (``model.planning``, changed by ``set_planning``).
@@ -20,15 +24,16 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
-from stable_baselines3.common.utils import update_learning_rate
+from stable_baselines3.common.utils import polyak_update, update_learning_rate
 
+from sb3_tap.common.expectile import ExpectileCritic, expectile_loss, td_target, twin_q_loss
 from sb3_tap.common.offline_algorithm import DatasetLike, OfflineAlgorithm
 from sb3_tap.common.policies import OfflinePolicy, PlanningState
 from sb3_tap.common.sampling import ArraySampler
 from sb3_tap.common.schedules import LR_SCHEDULES, check_warmup, stage_learning_rate, warmup_updates
 from sb3_tap.common.settings import check_choice, is_integer, is_number
 from sb3_tap.common.updates import gradient_step
-from sb3_tap.data import EpisodeData, TrajectoryWindows
+from sb3_tap.data import EpisodeData, TrajectoryWindows, Transitions
 from sb3_tap.data.windows import REWARD_STATS, TERMINAL_REWARDS
 from sb3_tap.tap.planning import PlannerConfig
 from sb3_tap.tap.policies import TAPPolicy
@@ -69,6 +74,33 @@ def _check_training_options(
         raise ValueError(f"termination_oversampling must be a finite number >= 1, got {termination_oversampling!r}")
     if not is_number(first_action_weight) or not math.isfinite(first_action_weight) or first_action_weight <= 0:
         raise ValueError(f"first_action_weight must be a finite number > 0, got {first_action_weight!r}")
+
+
+#: Polyak coefficient of the value critic's target Q networks (IQL's).
+CRITIC_TAU = 0.005
+
+
+def _check_critic_options(
+    value_critic: bool,
+    critic_expectile: float,
+    critic_updates: int,
+    critic_batch_size: int,
+    critic_learning_rate: float,
+    bootstrap: str,
+) -> None:
+    if not isinstance(value_critic, bool | np.bool_):
+        raise ValueError(f"value_critic must be True or False, got {value_critic!r}")
+    if not is_number(critic_expectile) or not 0.0 < critic_expectile < 1.0:
+        raise ValueError(f"critic_expectile must be a number in (0, 1), got {critic_expectile!r}")
+    for name, value in (("critic_updates", critic_updates), ("critic_batch_size", critic_batch_size)):
+        if not is_integer(value) or value < 1:
+            raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+    if not is_number(critic_learning_rate) or not math.isfinite(critic_learning_rate) or critic_learning_rate <= 0:
+        raise ValueError(f"critic_learning_rate must be a finite number > 0, got {critic_learning_rate!r}")
+    if bootstrap == "critic" and not value_critic:
+        raise ValueError(
+            "bootstrap='critic' plans with the value critic: expected value_critic=True with it, got value_critic=False"
+        )
 
 
 class TAP(OfflineAlgorithm):
@@ -113,6 +145,14 @@ class TAP(OfflineAlgorithm):
     :param flag_truncations: whether the padding after a truncated episode has the past-end flag 1 like that after a
         termination (default); with False it keeps flag 0 and is left out of the flag loss, so only true terminations
         teach the flag (the reference flags every episode end)
+    :param value_critic: also train an expectile value critic (IQL's V(s) and twin Q(s, a), on the dataset's
+        transitions with the windows' rewards, termination penalty included, and ``discount``) alongside both stages,
+        for planning with ``bootstrap="critic"`` (not in the paper: its value is the decoded return-to-go). Its sizes:
+        ``policy_kwargs=dict(critic_net_arch=[256, 256])``
+    :param critic_expectile: expectile of the critic's value regression (IQL's 0.7 for locomotion)
+    :param critic_updates: critic updates per update of ``learn`` (each on its own minibatch)
+    :param critic_batch_size: transitions per critic minibatch
+    :param critic_learning_rate: Adam learning rate of the critic (constant)
     :param horizon: planning horizon H in steps (a multiple of L)
     :param beam_width: beam width B
     :param expansion: expansion factor E
@@ -131,6 +171,9 @@ class TAP(OfflineAlgorithm):
         instead of reusing ``planning_seed`` at every decision
     :param first_action_average: the executed first action is the mean of the first actions of this many best distinct
         first codes (1: the best plan's, the paper's); see :class:`~sb3_tap.tap.planning.PlannerConfig`
+    :param bootstrap: the value after a candidate's decoded steps: "decoded" (the decoder's value column, the paper's)
+        or "critic" (the value critic at the last decoded state; needs ``value_critic``); see
+        :data:`sb3_tap.tap.planning.BOOTSTRAPS`
     :param replan_every: execute this many actions of a plan before planning again (1: replan every step); the plans
         being executed travel in the ``state`` that ``predict`` returns (pass it back, as ``evaluate_policy`` does)
     :param planning_seed: seed of the planner under ``deterministic=True``
@@ -149,6 +192,8 @@ class TAP(OfflineAlgorithm):
         "planning_seed",
         "replan_every",
         "mixed_precision",
+        "value_critic",
+        "critic_learning_rate",
     )
     policy: TAPPolicy
 
@@ -175,6 +220,11 @@ class TAP(OfflineAlgorithm):
         warmup: float | int = 0.0,
         termination_oversampling: float = 1.0,
         flag_truncations: bool = True,
+        value_critic: bool = False,
+        critic_expectile: float = 0.7,
+        critic_updates: int = 2,
+        critic_batch_size: int = 256,
+        critic_learning_rate: float = 3e-4,
         horizon: int = 15,
         beam_width: int = 64,
         expansion: int = 4,
@@ -188,6 +238,7 @@ class TAP(OfflineAlgorithm):
         float32_objective: bool = False,
         stream_per_decision: bool = False,
         first_action_average: int = 1,
+        bootstrap: str = "decoded",
         replan_every: int = 1,
         planning_seed: int = 0,
         **kwargs: Any,
@@ -207,6 +258,12 @@ class TAP(OfflineAlgorithm):
         self.terminal_reward, self.reward_stats, self.loss_weighting = terminal_reward, reward_stats, loss_weighting
         self.learning_rate_schedule, self.warmup = learning_rate_schedule, warmup
         self.termination_oversampling, self.flag_truncations = termination_oversampling, bool(flag_truncations)
+        _check_critic_options(
+            value_critic, critic_expectile, critic_updates, critic_batch_size, critic_learning_rate, bootstrap
+        )
+        self.value_critic, self.critic_expectile = bool(value_critic), critic_expectile
+        self.critic_updates, self.critic_batch_size = int(critic_updates), int(critic_batch_size)
+        self.critic_learning_rate = critic_learning_rate
         planning = PlannerConfig(
             horizon=horizon,
             beam_width=beam_width,
@@ -222,6 +279,7 @@ class TAP(OfflineAlgorithm):
             float32_objective=float32_objective,
             stream_per_decision=stream_per_decision,
             first_action_average=first_action_average,
+            bootstrap=bootstrap,
         )
         # handed to the policy when it is built (OfflineAlgorithm._restore_planning_state): it holds them from then on
         self._planning_state = PlanningState(planning, {"replan_every": replan_every, "planning_seed": planning_seed})
@@ -230,6 +288,7 @@ class TAP(OfflineAlgorithm):
         #: ``prior_start_update``); the VQ-VAE stage ends at ``prior_start_update``.
         self.schedule_end_update: int | None = None
         self._code_sampler: ArraySampler | None = None
+        self._critic_sampler: ArraySampler | None = None
         super().__init__(policy, dataset, env, learning_rate=learning_rate, batch_size=batch_size, **kwargs)
 
     # -- model and data -----------------------------------------------------------------------------------------------
@@ -251,6 +310,8 @@ class TAP(OfflineAlgorithm):
             latent_step=self.latent_step,
             sequence_length=self.sequence_length,
             mixed_precision=self.mixed_precision,
+            value_critic=self.value_critic,
+            critic_learning_rate=self.critic_learning_rate,
             **self.policy_kwargs,
         )
 
@@ -295,6 +356,8 @@ class TAP(OfflineAlgorithm):
         )
         if not self._normalization_fitted:
             self.policy.set_normalization(windows.stats)
+        if self.value_critic:
+            self._critic_sampler = self._make_critic_sampler(episodes, windows)
         arrays = {"tokens": windows.tokens, "mask": windows.mask}
         if not self.flag_truncations:  # all ones otherwise: the default keeps today's unmasked flag loss
             arrays["flag_mask"] = windows.flag_mask
@@ -309,12 +372,31 @@ class TAP(OfflineAlgorithm):
             weights = np.where(windows.window_terminations, float(self.termination_oversampling), 1.0)
         return ArraySampler(arrays, self.device, windows.starts, self.sequence_length, weights=weights)
 
+    def _make_critic_sampler(self, episodes: EpisodeData, windows: TrajectoryWindows) -> ArraySampler:
+        """The value critic's transitions: states and actions in the token normalisation (the planner feeds it decoded
+        states), the windows' rewards (termination penalty included) over the value column's std."""
+        assert self.policy.critic is not None
+        stats = self.policy.normalization()
+        if not self._normalization_fitted:
+            self.policy.critic.value_scale.fill_(float(stats.value_std))
+        scale = float(self.policy.critic.value_scale)
+        transitions = Transitions.from_episodes(episodes)
+        arrays = {
+            "observations": stats.normalize_observation(transitions.observations),
+            "actions": stats.normalize_action(transitions.actions),
+            "rewards": windows.rewards / scale,
+            "next_observations": stats.normalize_observation(transitions.next_observations),
+            "terminations": transitions.terminations,
+        }
+        return ArraySampler({k: np.asarray(v, dtype=np.float32) for k, v in arrays.items()}, self.device)
+
     def set_dataset(self, dataset: DatasetLike) -> None:
         super().set_dataset(dataset)
         self._code_sampler = None  # the prior's codes were those of the old dataset's windows
+        self._critic_sampler = None
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_code_sampler"]
+        return [*super()._excluded_save_params(), "_code_sampler", "_critic_sampler"]
 
     # -- training -----------------------------------------------------------------------------------------------------
 
@@ -372,9 +454,10 @@ class TAP(OfflineAlgorithm):
         return ArraySampler(arrays, self.device, weights=sampler.weights)
 
     def train_step(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor | float]:
-        if "codes" in batch:
-            return self._prior_step(batch)
-        return self._vqvae_step(batch)
+        metrics = self._prior_step(batch) if "codes" in batch else self._vqvae_step(batch)
+        if self.value_critic:
+            metrics.update(self._critic_step())
+        return metrics
 
     def _optimize(self, loss: torch.Tensor, optimizer: torch.optim.Optimizer, module: torch.nn.Module) -> torch.Tensor:
         stage_end = self.schedule_end_update
@@ -445,6 +528,78 @@ class TAP(OfflineAlgorithm):
             "train/prior_loss": loss.detach(),
             "train/prior_grad_norm": grad_norm.detach(),
         }
+
+    def add_value_critic(self, net_arch: list[int] | None = None) -> None:
+        """Give a model trained without one a fresh value critic (``value_critic=True`` from now on; saved with the
+        model). The critic is independent of the VQ-VAE and the prior, so :meth:`train_value_critic` can then fit it
+        to the dataset without changing what the model plans with under ``bootstrap="decoded"``.
+
+        :param net_arch: hidden sizes of its Q and V networks (default: IQL's 256 x 256)
+        """
+        if self.policy.critic is not None:
+            raise ValueError("this model already has a value critic: expected a model trained with value_critic=False")
+        policy = self.policy
+        policy.value_critic, policy.critic_learning_rate = True, self.critic_learning_rate
+        policy.critic_net_arch = list(net_arch) if net_arch is not None else [256, 256]
+        policy.critic = ExpectileCritic(policy.obs_dim, policy.action_dim, policy.critic_net_arch).to(self.device)
+        policy.critic_q_optimizer = torch.optim.Adam(policy.critic.q.parameters(), lr=self.critic_learning_rate)
+        policy.critic_v_optimizer = torch.optim.Adam(policy.critic.v.parameters(), lr=self.critic_learning_rate)
+        policy.critic.value_scale.fill_(float(policy.normalization().value_std))
+        self.value_critic = True
+        self._sampler = self._critic_sampler = None  # the next minibatch builds the critic's transitions with the windows
+
+    def train_value_critic(self, n_updates: int) -> dict[str, float]:
+        """Train only the value critic, ``n_updates`` times ``critic_updates`` updates, on the model's dataset (e.g.
+        after :meth:`add_value_critic`); returns the last update's losses.
+
+        :param n_updates: how many critic steps (each of ``critic_updates`` minibatches)
+        """
+        if not is_integer(n_updates) or n_updates < 1:
+            raise ValueError(f"n_updates must be an integer >= 1, got {n_updates!r}")
+        if self.policy.critic is None:
+            raise ValueError("this model has no value critic: expected value_critic=True (or call add_value_critic first)")
+        metrics: dict[str, torch.Tensor | float] = {}
+        for _ in range(int(n_updates)):
+            metrics = self._critic_step()
+        return {name: float(value) for name, value in metrics.items()}
+
+    def _critic_step(self) -> dict[str, torch.Tensor | float]:
+        """``critic_updates`` updates of the value critic, each on a fresh minibatch of transitions (in float32: the
+        networks are small)."""
+        if self._critic_sampler is None:
+            self._training_sampler()  # builds the critic's transitions with the windows (outside learn, too)
+        assert self._critic_sampler is not None and self.policy.critic is not None
+        critic = self.policy.critic
+        for _ in range(self.critic_updates):
+            batch = self._critic_sampler.sample(self.critic_batch_size, self._generator)
+            with torch.no_grad():
+                target_q = critic.q_target.min_q(batch["observations"], batch["actions"])
+            value, value_loss = self._update_critic_value(batch["observations"], target_q)
+            with torch.no_grad():  # the Q target uses the updated value, as IQL's
+                next_value = critic.v(batch["next_observations"])
+            q_loss = self._update_critic_q(batch, next_value)
+            polyak_update(critic.q.parameters(), critic.q_target.parameters(), CRITIC_TAU)
+        return {
+            "train/critic_value_loss": value_loss.detach(),
+            "train/critic_q_loss": q_loss.detach(),
+            "train/critic_value_mean": value.detach().mean() * critic.value_scale,
+        }
+
+    def _update_critic_value(self, obs: torch.Tensor, target_q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """V: expectile regression towards the target critics' minimum on dataset actions; returns ``(V(s), loss)``."""
+        assert self.policy.critic is not None
+        value = self.policy.critic.v(obs)
+        loss = expectile_loss(target_q - value, self.critic_expectile)
+        gradient_step(self.policy.critic_v_optimizer, loss)
+        return value, loss
+
+    def _update_critic_q(self, batch: dict[str, torch.Tensor], next_value: torch.Tensor) -> torch.Tensor:
+        """Q: the one-step target through V(s'), never through an action outside the data; returns the loss."""
+        assert self.policy.critic is not None
+        target = td_target(batch["rewards"], batch["terminations"], next_value, self.discount)
+        loss = twin_q_loss(self.policy.critic.q(batch["observations"], batch["actions"]), target)
+        gradient_step(self.policy.critic_q_optimizer, loss)
+        return loss
 
     # -- acting -------------------------------------------------------------------------------------------------------
 
