@@ -1,0 +1,2 @@
+env_wrapper: null
+profile: cpu_v1
