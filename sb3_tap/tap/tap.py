@@ -172,8 +172,9 @@ class TAP(OfflineAlgorithm):
     :param first_action_average: the executed first action is the mean of the first actions of this many best distinct
         first codes (1: the best plan's, the paper's); see :class:`~sb3_tap.tap.planning.PlannerConfig`
     :param bootstrap: the value after a candidate's decoded steps: "decoded" (the decoder's value column, the paper's)
-        or "critic" (the value critic at the last decoded state; needs ``value_critic``); see
-        :data:`sb3_tap.tap.planning.BOOTSTRAPS`
+        or "critic" (the value critic at the last decoded state; needs ``value_critic``; measured on 4 hopper models,
+        20 paired episodes each: +36.6, -54.0, -36.4 and +0.6 points, so no default uses it; study README, section
+        11); see :data:`sb3_tap.tap.planning.BOOTSTRAPS`
     :param replan_every: execute this many actions of a plan before planning again (1: replan every step); the plans
         being executed travel in the ``state`` that ``predict`` returns (pass it back, as ``evaluate_policy`` does)
     :param planning_seed: seed of the planner under ``deterministic=True``
