@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 import torch
-from gymnasium import spaces
+from tiny_models import random_tap_policy
 
 from sb3_tap.tap import TAPPolicy
-from sb3_tap.tap.planning import PlannerConfig, sample_codes
+from sb3_tap.tap.planning import sample_codes
 
 OBS_DIM, ACT_DIM = 4, 2
 TINY = dict(n_layer=2, n_head=2, n_embd=32, code_dim=16, n_codes=16, dropout=0.0, sequence_length=12)
@@ -18,23 +18,7 @@ TINY = dict(n_layer=2, n_head=2, n_embd=32, code_dim=16, n_codes=16, dropout=0.0
 
 def make_policy(**planner_kwargs) -> TAPPolicy:
     """A randomly initialised tiny policy with non-trivial normalisation statistics."""
-    torch.manual_seed(0)
-    config = PlannerConfig(**{"horizon": 9, "beam_width": 4, "expansion": 3, **planner_kwargs})
-    policy = TAPPolicy(
-        spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32),
-        spaces.Box(-1.0, 1.0, (ACT_DIM,), np.float32),
-        lambda _: 1e-3,
-        planning=config,
-        **TINY,
-    )
-    token_dim = OBS_DIM + ACT_DIM + 3
-    policy.token_mean.copy_(torch.linspace(-1, 1, token_dim) * torch.tensor([1.0] * (token_dim - 1) + [0.0]))
-    policy.token_std.copy_(torch.linspace(0.5, 2, token_dim) ** torch.tensor([1.0] * (token_dim - 1) + [0.0]))
-    # make the decoder output diverse trajectories so that beam ranking matters
-    with torch.no_grad():
-        policy.vqvae.head.weight.mul_(20)
-        policy.prior.head.weight.mul_(30)
-    return policy.eval()
+    return random_tap_policy(OBS_DIM, ACT_DIM, TINY, **planner_kwargs)
 
 
 @pytest.mark.parametrize("planner", ["beam", "prior", "uniform"])

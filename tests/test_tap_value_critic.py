@@ -9,44 +9,29 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
-from gymnasium import spaces
+from tiny_models import random_tap_policy
 
 from sb3_tap.common.expectile import expectile_loss, twin_q_loss
 from sb3_tap.data import TrajectoryWindows, load_episodes
 from sb3_tap.tap import TAP, TAPPolicy
-from sb3_tap.tap.planning import PlannerConfig
 
 OBS_DIM, ACT_DIM = 4, 2
-TINY_POLICY = dict(n_layer=1, n_head=2, n_embd=32, code_dim=16, n_codes=16, dropout=0.0, sequence_length=12)
+TAP_POLICY_KWARGS = dict(n_layer=1, n_head=2, n_embd=32, code_dim=16, n_codes=16, dropout=0.0)
+TINY_POLICY = {**TAP_POLICY_KWARGS, "sequence_length": 12}
 
 
 def critic_policy(value_critic: bool = True, **planner_kwargs: Any) -> TAPPolicy:
     """A randomly initialised tiny policy (diverse decoded trajectories) with a critic whose values are far apart."""
-    torch.manual_seed(0)
-    config = PlannerConfig(**{"horizon": 9, "beam_width": 4, "expansion": 3, **planner_kwargs})
-    policy = TAPPolicy(
-        spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32),
-        spaces.Box(-1.0, 1.0, (ACT_DIM,), np.float32),
-        lambda _: 1e-3,
-        planning=config,
-        value_critic=value_critic,
-        critic_net_arch=[16, 16],
-        **TINY_POLICY,
-    )
-    token_dim = OBS_DIM + ACT_DIM + 3
-    policy.token_mean.copy_(torch.linspace(-1, 1, token_dim) * torch.tensor([1.0] * (token_dim - 1) + [0.0]))
-    policy.token_std.copy_(torch.linspace(0.5, 2, token_dim) ** torch.tensor([1.0] * (token_dim - 1) + [0.0]))
-    with torch.no_grad():
-        policy.vqvae.head.weight.mul_(20)
-        policy.prior.head.weight.mul_(30)
-        if policy.critic is not None:
-            policy.critic.value_scale.fill_(50.0)
-    return policy.eval()
+    kwargs = {**TINY_POLICY, "value_critic": value_critic, "critic_net_arch": [16, 16]}
+    policy = random_tap_policy(OBS_DIM, ACT_DIM, kwargs, **planner_kwargs)
+    if policy.critic is not None:
+        policy.critic.value_scale.fill_(50.0)
+    return policy
 
 
 def tiny_tap(dataset_id: str, **kwargs: Any) -> TAP:
     settings = dict(
-        policy_kwargs={**TINY_POLICY, "critic_net_arch": [16, 16]},
+        policy_kwargs={**TAP_POLICY_KWARGS, "critic_net_arch": [16, 16]},
         batch_size=32,
         horizon=6,
         beam_width=4,
@@ -54,7 +39,6 @@ def tiny_tap(dataset_id: str, **kwargs: Any) -> TAP:
         seed=0,
         termination_penalty=-100.0,
     )
-    settings["policy_kwargs"].pop("sequence_length")
     settings.update(kwargs)
     return TAP("MlpPolicy", dataset=dataset_id, sequence_length=12, **settings)
 
@@ -148,15 +132,15 @@ def test_critic_update_takes_iqls_value_and_q_losses(tiny_dataset_id: str, monke
     with torch.no_grad():
         target_q = critic.q_target.min_q(batch["observations"], batch["actions"])
         value_loss = expectile_loss(target_q - critic.v(batch["observations"]), 0.8)
+        q_before = critic.q(batch["observations"], batch["actions"])
         target_before = [p.clone() for p in critic.q_target.parameters()]
     metrics = model._critic_step()
     torch.testing.assert_close(metrics["train/critic_value_loss"], value_loss)
-    with torch.no_grad():  # the Q loss was taken with the updated V at s', before Q's own step
+    with torch.no_grad():  # the Q loss was taken with the updated V at s' (the V step came first), before Q's own step
         next_value = critic.v(batch["next_observations"])
         target = batch["rewards"] + 0.95 * (1 - batch["terminations"]) * next_value
-    assert not torch.equal(next_value, critic.v(batch["observations"]))
     q_loss = float(metrics["train/critic_q_loss"])
-    assert q_loss > 0 and np.isfinite(q_loss)
+    assert q_loss == pytest.approx(float(twin_q_loss(q_before, target)), rel=1e-5)
     # the target networks moved by Polyak averaging towards the updated Q
     for before, after, online in zip(target_before, critic.q_target.parameters(), critic.q.parameters(), strict=True):
         torch.testing.assert_close(after, 0.995 * before + 0.005 * online)
@@ -207,6 +191,10 @@ def test_add_value_critic_keeps_decoded_plans_and_saves_the_critic(tiny_dataset_
         (dict(value_critic=True, critic_updates=0), "critic_updates must be an integer >= 1, got 0"),
         (dict(value_critic=True, critic_batch_size=2.5), "critic_batch_size must be an integer >= 1, got 2.5"),
         (dict(value_critic=True, critic_learning_rate=0), "critic_learning_rate must be a finite number > 0, got 0"),
+        (
+            dict(value_critic=True, policy_kwargs={**TAP_POLICY_KWARGS, "critic_net_arch": [16, 0]}),
+            r"critic_net_arch must be a list of positive layer sizes, got \[16, 0\]",
+        ),
     ],
 )
 def test_bad_critic_settings_are_rejected(tiny_dataset_id: str, settings: dict[str, Any], message: str) -> None:

@@ -4,10 +4,15 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+import torch
+from gymnasium import spaces
+
 from sb3_tap.baselines import BC, CQL, IQL, TD3BC
 from sb3_tap.baselines.tt import TT
 from sb3_tap.common.offline_algorithm import OfflineAlgorithm
-from sb3_tap.tap import TAP
+from sb3_tap.tap import TAP, TAPPolicy
+from sb3_tap.tap.planning import PlannerConfig
 
 SMALL_BASELINE: dict[str, Any] = {"policy_kwargs": {"net_arch": [16, 16]}, "batch_size": 32, "seed": 0}
 
@@ -50,3 +55,24 @@ TINY_ZOO_TAP_PARAMS = {
     "eval_freq": 10,
     "checkpoint_freq": 10,
 }
+
+
+def random_tap_policy(obs_dim: int, act_dim: int, policy_kwargs: dict[str, Any], **planner_kwargs: Any) -> TAPPolicy:
+    """A randomly initialised (seed 0) TAP policy with non-trivial normalisation statistics and a decoder and prior
+    scaled up, so that plans differ and the beam's ranking matters (horizon 9, B 4, E 3 unless given)."""
+    torch.manual_seed(0)
+    config = PlannerConfig(**{"horizon": 9, "beam_width": 4, "expansion": 3, **planner_kwargs})
+    policy = TAPPolicy(
+        spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32),
+        spaces.Box(-1.0, 1.0, (act_dim,), np.float32),
+        lambda _: 1e-3,
+        planning=config,
+        **policy_kwargs,
+    )
+    token_dim = obs_dim + act_dim + 3
+    policy.token_mean.copy_(torch.linspace(-1, 1, token_dim) * torch.tensor([1.0] * (token_dim - 1) + [0.0]))
+    policy.token_std.copy_(torch.linspace(0.5, 2, token_dim) ** torch.tensor([1.0] * (token_dim - 1) + [0.0]))
+    with torch.no_grad():
+        policy.vqvae.head.weight.mul_(20)
+        policy.prior.head.weight.mul_(30)
+    return policy.eval()

@@ -156,13 +156,11 @@ class TAPPolicy(PlanningPolicy):
             not isinstance(critic_net_arch, list | tuple) or not all(is_integer(n) and n >= 1 for n in critic_net_arch)
         ):
             raise ValueError(f"critic_net_arch must be a list of positive layer sizes, got {critic_net_arch!r}")
-        self.value_critic, self.critic_learning_rate = bool(value_critic), critic_learning_rate
+        self.value_critic, self.critic_learning_rate = False, critic_learning_rate
         self.critic_net_arch = [int(n) for n in critic_net_arch] if critic_net_arch is not None else [256, 256]
         self.critic: ExpectileCritic | None = None
-        if self.value_critic:  # built last: the VQ-VAE and the prior get the same initial weights with or without it
-            self.critic = ExpectileCritic(self.obs_dim, self.action_dim, self.critic_net_arch)
-            self.critic_q_optimizer = torch.optim.Adam(self.critic.q.parameters(), lr=critic_learning_rate)
-            self.critic_v_optimizer = torch.optim.Adam(self.critic.v.parameters(), lr=critic_learning_rate)
+        if value_critic:  # built last: the VQ-VAE and the prior get the same initial weights with or without it
+            self.build_critic(self.critic_net_arch)
         self._random_generators: torch.Generator | None = None
         self._decisions = np.zeros(0, dtype=np.int64)  # decisions made so far in each env's episode (stream_per_decision)
         self._bf16_modules: tuple[TrajectoryVQVAE, LatentPrior] | None = None
@@ -183,6 +181,17 @@ class TAPPolicy(PlanningPolicy):
             critic_learning_rate=self.critic_learning_rate,
         )
         return data
+
+    def build_critic(self, net_arch: list[int]) -> ExpectileCritic:
+        """Create the value critic and its two Adam optimizers (``value_critic`` from now on; saved with the policy).
+
+        :param net_arch: hidden sizes of its Q and V networks
+        """
+        self.value_critic, self.critic_net_arch = True, list(net_arch)
+        self.critic = ExpectileCritic(self.obs_dim, self.action_dim, self.critic_net_arch).to(self.device)
+        self.critic_q_optimizer = torch.optim.Adam(self.critic.q.parameters(), lr=self.critic_learning_rate)
+        self.critic_v_optimizer = torch.optim.Adam(self.critic.v.parameters(), lr=self.critic_learning_rate)
+        return self.critic
 
     @property
     def replan_every(self) -> int:

@@ -26,7 +26,7 @@ import torch.nn.functional as F
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.common.utils import polyak_update, update_learning_rate
 
-from sb3_tap.common.expectile import ExpectileCritic, expectile_loss, td_target, twin_q_loss
+from sb3_tap.common.expectile import expectile_loss, td_target, twin_q_loss
 from sb3_tap.common.offline_algorithm import DatasetLike, OfflineAlgorithm
 from sb3_tap.common.policies import OfflinePolicy, PlanningState
 from sb3_tap.common.sampling import ArraySampler
@@ -539,13 +539,9 @@ class TAP(OfflineAlgorithm):
         """
         if self.policy.critic is not None:
             raise ValueError("this model already has a value critic: expected a model trained with value_critic=False")
-        policy = self.policy
-        policy.value_critic, policy.critic_learning_rate = True, self.critic_learning_rate
-        policy.critic_net_arch = list(net_arch) if net_arch is not None else [256, 256]
-        policy.critic = ExpectileCritic(policy.obs_dim, policy.action_dim, policy.critic_net_arch).to(self.device)
-        policy.critic_q_optimizer = torch.optim.Adam(policy.critic.q.parameters(), lr=self.critic_learning_rate)
-        policy.critic_v_optimizer = torch.optim.Adam(policy.critic.v.parameters(), lr=self.critic_learning_rate)
-        policy.critic.value_scale.fill_(float(policy.normalization().value_std))
+        self.policy.critic_learning_rate = self.critic_learning_rate
+        critic = self.policy.build_critic(net_arch if net_arch is not None else [256, 256])
+        critic.value_scale.fill_(float(self.policy.normalization().value_std))
         self.value_critic = True
         self._sampler = self._critic_sampler = None  # the next minibatch builds the critic's transitions with the windows
 
