@@ -118,7 +118,8 @@ VALID: dict[type[OfflineAlgorithm], dict[str, st.SearchStrategy[Any]]] = {
         "expansion": integers(1, 2),
         "ood_weight": st.one_of(st.floats(0.0, 1e6), integers(0, 1000), st.just(math.inf)),
         "prob_threshold": st.one_of(st.floats(1e-9, 1.0), st.just(1)),
-        "planner": st.sampled_from(PLANNERS),
+        # "critic" needs a critic, which the tiny model has not: an invalid change (tested where the model has one)
+        "planner": st.sampled_from([planner for planner in PLANNERS if planner != "critic"]),
         "n_samples": integers(1, 8),
         "without_replacement": FLAGS,
         "use_cache": FLAGS,
@@ -128,6 +129,7 @@ VALID: dict[type[OfflineAlgorithm], dict[str, st.SearchStrategy[Any]]] = {
         "deduplicate": FLAGS,
         "first_action_average": integers(1, 20),
         "bootstrap": st.just("decoded"),  # "critic" needs a critic, which the tiny model has not: an invalid change
+        "first_action_advantage": st.just(0.0),  # > 0 needs a critic too
         "planning_seed": SEEDS,
     },
     TT: {

@@ -161,7 +161,7 @@ def _prior_log_probs(policy: TAPPolicy, observations: torch.Tensor, codes: torch
         return torch.log_softmax(policy.prior.logits(policy.normalize_observation(observations), codes[:, :-1]), -1)
 
 
-@pytest.mark.parametrize("rule", ["cumulative", "horizon", "entropy"])
+@pytest.mark.parametrize("rule", ["cumulative", "horizon", "entropy", "none"])
 def test_ood_threshold_rules_give_the_objective_of_their_definition(rule: str) -> None:
     policy = make_policy(ood_weight=7.0, prob_threshold=0.3, ood_threshold=rule)
     observations = torch.randn(3, OBS_DIM)
@@ -170,6 +170,8 @@ def test_ood_threshold_rules_give_the_objective_of_their_definition(rule: str) -
     log_probs = _prior_log_probs(policy, observations, plan.codes)
     if rule == "entropy":  # a typical draw of the prior along the chosen codes, less a factor beta per code
         threshold = (log_probs.exp() * log_probs).sum(-1).sum(-1) + n_codes * log_beta
+    elif rule == "none":  # the penalty acts on every log-probability
+        threshold = torch.zeros(3)
     else:  # after the last code both rules are n ln(beta)
         threshold = torch.full((3,), n_codes * log_beta)
     penalty = 7.0 * torch.minimum(plan.log_prob, threshold)

@@ -1,8 +1,10 @@
-"""TAP's expectile value critic: its transitions and updates, the planner's ``bootstrap="critic"`` objective, adding a
-critic to a trained model, and the errors of settings that cannot work."""
+"""TAP's expectile value critic: its transitions and updates, the planner's ``bootstrap="critic"`` objective, the
+``"critic"`` planner (first codes ranked by Q(s, a_1)), adding a critic to a trained model, and the errors of settings
+that cannot work."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -98,6 +100,110 @@ def test_decoded_bootstrap_plans_as_a_model_without_critic() -> None:
     torch.testing.assert_close(with_critic.objective, without.objective, rtol=0, atol=0)
 
 
+# -- first_action_advantage: the critic's advantage of the executed action in the beam's objective --------------------
+
+
+def normalized(policy: TAPPolicy, values: torch.Tensor, columns: slice) -> torch.Tensor:
+    return (values - policy.token_mean[columns]) / policy.token_std[columns]
+
+
+def test_first_action_advantage_adds_w_times_the_critics_advantage_to_the_objective() -> None:
+    policy = critic_policy(first_action_advantage=7.0, ood_weight=3.0, prob_threshold=0.3)
+    assert policy.critic is not None
+    observations = torch.randn(3, OBS_DIM)
+    plan = policy.plan(observations, deterministic=True)
+    state = policy.normalize_observation(observations)
+    action = normalized(policy, plan.trajectory[:, 0, policy.layout.action], policy.layout.action)
+    with torch.no_grad():
+        advantage = policy.critic.action_value(state, action) - policy.critic.value(state)
+    n_codes = plan.codes.shape[1]
+    penalty = 3.0 * torch.minimum(plan.log_prob, torch.full((3,), n_codes * math.log(0.3)))
+    torch.testing.assert_close(plan.objective, plan.predicted_return + penalty + 7.0 * advantage, atol=1e-3, rtol=1e-5)
+
+
+def test_first_action_advantage_changes_which_plan_wins() -> None:
+    observations = torch.randn(6, OBS_DIM)
+    paper = critic_policy().plan(observations, deterministic=True)
+    weighted = critic_policy(first_action_advantage=1e3).plan(observations, deterministic=True)
+    assert not torch.equal(paper.codes[:, 0], weighted.codes[:, 0])
+
+
+@pytest.mark.parametrize("use_cache", [True, False])
+def test_first_action_advantage_batched_cached_and_single_plans_agree(use_cache: bool) -> None:
+    policy = critic_policy(first_action_advantage=20.0, use_cache=use_cache)
+    observations = torch.randn(3, OBS_DIM)
+    batched = policy.plan(observations, deterministic=True)
+    reference = critic_policy(first_action_advantage=20.0, use_cache=True).plan(observations, deterministic=True)
+    assert torch.equal(batched.codes, reference.codes)
+    torch.testing.assert_close(batched.objective, reference.objective, atol=1e-3, rtol=1e-5)
+    for i in range(3):
+        assert torch.equal(policy.plan(observations[i : i + 1], deterministic=True).codes[0], batched.codes[i])
+
+
+# -- the "critic" planner: first codes ranked by Q(s, a_1) ----------------------------------------------------------------
+
+
+def hand_first_code_scores(policy: TAPPolicy, observation: torch.Tensor, alpha: float, threshold: float) -> torch.Tensor:
+    """Q(s, a_1) + alpha * min(ln p(z_1 | s), threshold) of every code (K,), each code decoded on its own."""
+    assert policy.critic is not None
+    normalized = policy.normalize_observation(observation[None].float())
+    codes = torch.arange(policy.prior.n_codes)[:, None]
+    with torch.no_grad():
+        log_p = torch.log_softmax(policy.prior.logits(normalized, None)[0, -1].float(), dim=-1)
+        steps = policy.vqvae.decode(policy.vqvae.quantizer.embedding[codes], normalized.expand(len(codes), -1))
+        action = steps[:, 0, policy.layout.action]
+        q_value = policy.critic.action_value(normalized.expand(len(codes), -1), action)
+    return q_value + alpha * log_p.clamp(max=threshold)
+
+
+@pytest.mark.parametrize(
+    ("ood_weight", "rule", "threshold"),
+    [(0.0, "cumulative", math.log(0.05)), (500.0, "cumulative", math.log(0.05)), (3.0, "none", 0.0)],
+)
+def test_critic_planner_picks_the_best_first_code_by_q_and_penalty(ood_weight: float, rule: str, threshold: float) -> None:
+    # n_samples = K without replacement: every code is a candidate, so the plan's code is the argmax over all of them
+    policy = critic_policy(planner="critic", n_samples=16, without_replacement=True, ood_weight=ood_weight, ood_threshold=rule)
+    observations = torch.randn(3, OBS_DIM)
+    plan = policy.plan(observations, deterministic=True)
+    assert plan.codes.shape == (3, 1)
+    assert plan.trajectory.shape == (3, policy.vqvae.latent_step, policy.layout.token_dim)
+    for env in range(3):
+        scores = hand_first_code_scores(policy, observations[env], ood_weight, threshold)
+        assert int(plan.codes[env, 0]) == int(scores.argmax())
+        assert plan.objective[env].item() == pytest.approx(float(scores.max()), rel=1e-4, abs=1e-3)
+
+
+def test_critic_planner_and_the_beam_choose_different_first_codes() -> None:
+    observations = torch.randn(6, OBS_DIM)
+    beam = critic_policy().plan(observations, deterministic=True)
+    critic = critic_policy(planner="critic", n_samples=64, ood_weight=0.0).plan(observations, deterministic=True)
+    assert not torch.equal(beam.codes[:, 0], critic.codes[:, 0])
+
+
+def test_critic_planner_batched_and_single_plans_agree() -> None:
+    policy = critic_policy(planner="critic", n_samples=64)
+    observations = torch.randn(3, OBS_DIM)
+    batched = policy.plan(observations, deterministic=True)
+    for i in range(3):
+        single = policy.plan(observations[i : i + 1], deterministic=True)
+        assert torch.equal(single.codes[0], batched.codes[i])
+        torch.testing.assert_close(single.trajectory[0], batched.trajectory[i], atol=1e-5, rtol=1e-5)
+
+
+def test_critic_planner_executes_its_plan_of_l_steps_with_replan_every(tiny_dataset_id: str) -> None:
+    model = tiny_tap(tiny_dataset_id, value_critic=True, planner="critic", n_samples=32, replan_every=3)
+    observation = np.zeros((2, OBS_DIM), dtype=np.float32)
+    action, state = model.predict(observation, deterministic=True)
+    space = model.action_space
+    assert state is not None and state[0].shape == (2, 3, *space.shape)
+    planned = state[0].copy()
+    for step in (1, 2):  # the plan's next actions, whatever the new observations
+        action, state = model.predict(observation + step, state=state, deterministic=True)
+        np.testing.assert_allclose(action, np.clip(planned[:, step], space.low, space.high), rtol=1e-6)
+    _, state = model.predict(observation + 3, state=state, deterministic=True)  # its 3 steps are done: a new plan
+    assert not np.array_equal(state[0], planned)
+
+
 # -- training ------------------------------------------------------------------------------------------------------------
 
 
@@ -185,6 +291,24 @@ def test_add_value_critic_keeps_decoded_plans_and_saves_the_critic(tiny_dataset_
     ("settings", "message"),
     [
         (dict(bootstrap="critic"), "bootstrap='critic' plans with the value critic: expected value_critic=True"),
+        (dict(planner="critic"), "planner='critic' plans with the value critic: expected value_critic=True"),
+        (
+            dict(value_critic=True, planner="critic", bootstrap="critic"),
+            "planner='critic' scores first codes by Q\\(s, a_1\\) and has no bootstrap: expected bootstrap='decoded'",
+        ),
+        (
+            dict(value_critic=True, planner="critic", replan_every=4),
+            r"replan_every must be an integer in \[1, plan length=3\]",
+        ),
+        (dict(first_action_advantage=10.0), "first_action_advantage=10.0 plans with the value critic: expected value_critic"),
+        (
+            dict(value_critic=True, first_action_advantage=-1.0),
+            r"first_action_advantage must be a finite number >= 0 \(a weight\), got -1.0",
+        ),
+        (
+            dict(value_critic=True, planner="critic", first_action_advantage=5.0),
+            "planner='critic' ranks first codes by Q\\(s, a_1\\) already: expected first_action_advantage=0",
+        ),
         (dict(bootstrap="value"), r"bootstrap must be one of \('decoded', 'critic'\), got 'value'"),
         (dict(value_critic="yes"), "value_critic must be True or False, got 'yes'"),
         (dict(value_critic=True, critic_expectile=1.0), r"critic_expectile must be a number in \(0, 1\), got 1.0"),
@@ -204,9 +328,18 @@ def test_bad_critic_settings_are_rejected(tiny_dataset_id: str, settings: dict[s
 
 def test_critic_planning_without_a_critic_is_refused_and_nothing_changes(tiny_dataset_id: str) -> None:
     model = tiny_tap(tiny_dataset_id)
-    with pytest.raises(ValueError, match="trained without one: expected a model trained with TAP\\(value_critic=True\\)"):
-        model.set_planning(bootstrap="critic")
-    assert model.planning.bootstrap == "decoded"
+    for change, name in (
+        (dict(bootstrap="critic"), "bootstrap='critic'"),
+        (dict(planner="critic"), "planner='critic'"),
+        (dict(first_action_advantage=2.0), "first_action_advantage=2.0"),
+    ):
+        with pytest.raises(ValueError, match=f"{name} plans with the value critic, but this model has none"):
+            model.set_planning(**change)
+    assert (model.planning.bootstrap, model.planning.planner, model.planning.first_action_advantage) == (
+        "decoded",
+        "beam",
+        0.0,
+    )
     with pytest.raises(ValueError, match="this model has no value critic"):
         model.train_value_critic(1)
     with pytest.raises(ValueError, match="n_updates must be an integer >= 1, got 0"):

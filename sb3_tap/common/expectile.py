@@ -69,3 +69,12 @@ class ExpectileCritic(nn.Module):
         :param observations: normalised observations ``(*batch_shape, obs_dim)``
         """
         return self.v(observations).float() * self.value_scale
+
+    def action_value(self, observations: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """min of the target twin Q(s, a) in the rewards' units, shape ``batch_shape`` (the Q that IQL's policy
+        extraction uses: the slow target, and the minimum against over-estimation).
+
+        :param observations: normalised observations ``(*batch_shape, obs_dim)``
+        :param actions: normalised actions ``(*batch_shape, action_dim)``
+        """
+        return self.q_target.min_q(observations, actions).float() * self.value_scale

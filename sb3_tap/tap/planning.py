@@ -9,7 +9,11 @@ with r and V de-normalised and the threshold chosen by ``ood_threshold`` (:data:
 (the data layer's convention), so the bootstrap of a trajectory of m decoded steps is gamma^m V_(m-1) and every planned
 reward is counted exactly once. Steps the decoder flags as past the episode end (flag probability >= 0.5, and every
 step after one) contribute no reward and no bootstrap. With ``bootstrap="critic"`` the last decoded step's reward and
-decoded value give way to a learned V(s_(m-1)) of its decoded state (:data:`BOOTSTRAPS`).
+decoded value give way to a learned V(s_(m-1)) of its decoded state (:data:`BOOTSTRAPS`). The ``"critic"`` planner
+(:data:`PLANNERS`) searches the first code only: ``n_samples`` prior draws, each scored by the critic's Q(s, a_1) of
+its decoded first action plus the same penalty, ``Q + alpha * min(ln p(z_1 | s), ln beta)``. With
+``first_action_advantage = w > 0`` the beam search adds ``w * (Q(s, a_1) - V(s))``, the critic's advantage of the
+candidate's decoded first action, to Eq. 4.
 
 The prior and the decoder are causal, so extending a candidate never changes what was decoded before: with
 ``use_cache`` both keep key/value caches across beam steps (reordered when beams are re-selected) and only the new code
@@ -36,7 +40,18 @@ from sb3_tap.tap.vqvae import DecodingContext, TrajectoryVQVAE
 if TYPE_CHECKING:
     from sb3_tap.common.expectile import ExpectileCritic
 
-PLANNERS = ("beam", "prior", "uniform")
+#: How candidates are searched:
+#:
+#: - ``"beam"``: the paper's beam search over the H / L codes (Algorithm 1).
+#: - ``"prior"`` / ``"uniform"``: ``n_samples`` whole sequences drawn from the prior / uniformly, scored by Eq. 4.
+#: - ``"critic"``: ``n_samples`` first codes drawn from the prior, each scored by the model's expectile critic at the
+#:   current state and the code's decoded first action, ``Q(s, a_1) + alpha * min(ln p(z_1 | s), ln beta)``; the plan
+#:   is that code's L decoded steps. Not in the paper: it selects among the prior's in-distribution actions by a
+#:   learned Q at every decision, as IDQL and SfBC select among behaviour-model samples. Because the ranking is
+#:   repeated at every step, the policy it acts by is the greedy one that an expectile Q is the value of. A bootstrap
+#:   at a decoded state ``bootstrap="critic"`` has no such match: its value is that of a policy the rest of the
+#:   beam's plan does not follow.
+PLANNERS = ("beam", "prior", "uniform", "critic")
 
 #: Where the OOD penalty ``alpha * min(ln p(z_1..z_n | s), threshold_n)`` starts to act, after n of the H / L codes:
 #:
@@ -47,7 +62,11 @@ PLANNERS = ("beam", "prior", "uniform")
 #: - ``"entropy"``: ``sum_i -H_i + n * ln(beta)``, with H_i the entropy of the prior distribution the candidate's i-th
 #:   code was drawn from: the penalty acts on codes more than a factor beta less likely than a typical draw of the
 #:   prior, whatever the prior's own spread (a peaked prior gets a strict threshold, a flat one a loose one).
-OOD_THRESHOLDS = ("cumulative", "horizon", "entropy")
+#: - ``"none"``: no threshold, ``alpha * ln p`` on every candidate. The best candidate is then the mode of
+#:   ``p(z | s) * exp(g / alpha)``, a prior tilted by the predicted return g; with the ``"critic"`` planner's g = Q(s, a_1)
+#:   that is the policy IQL's advantage-weighted regression extracts, ``mu(a | s) exp(beta A(s, a))`` with beta = 1 /
+#:   alpha (alpha in the rewards' units per nat).
+OOD_THRESHOLDS = ("cumulative", "horizon", "entropy", "none")
 
 #: What a candidate of m decoded steps is worth after its planned rewards:
 #:
@@ -70,9 +89,10 @@ class PlannerConfig:
     :param discount: gamma of the objective
     :param ood_weight: alpha, weight of the out-of-distribution penalty
     :param prob_threshold: beta; the penalty is active when p(z_1..z_n | s) < beta^n
-    :param planner: "beam" (beam search), "prior" (direct sampling of ``n_samples`` sequences from the prior) or
-        "uniform" (direct sampling of uniformly drawn codes; the penalty still uses the prior)
-    :param n_samples: sequences drawn by the direct-sampling planners
+    :param planner: "beam" (beam search), "prior" (direct sampling of ``n_samples`` sequences from the prior),
+        "uniform" (direct sampling of uniformly drawn codes; the penalty still uses the prior) or "critic" (``n_samples``
+        first codes from the prior ranked by the value critic's Q(s, a_1); plans of L steps): see :data:`PLANNERS`
+    :param n_samples: sequences (first codes for "critic") drawn by the sampling planners
     :param without_replacement: sample distinct codes (Gumbel top-k) at the first step and within each expansion
     :param use_cache: incremental decoding with key/value caches (False re-runs full prefixes; same plans)
     :param ood_threshold: where the OOD penalty starts, one of :data:`OOD_THRESHOLDS`
@@ -96,6 +116,13 @@ class PlannerConfig:
         plan is the best plan's either way
     :param bootstrap: the value after a candidate's decoded steps, one of :data:`BOOTSTRAPS`: "decoded" (the paper's)
         or "critic" (the model's expectile value critic at the last decoded state)
+    :param first_action_advantage: w >= 0; every candidate's objective gains ``w * (Q(s, a_1) - V(s))``, the value
+        critic's advantage of its decoded first action (the step that is executed) at the current state. Not in the
+        paper (0, the default, is its objective). The decoded return ranks whole futures as the behaviour would live
+        them, falls included; the advantage ranks the executed action as IQL's extracted policy does (its actor
+        weighs dataset actions by ``exp(beta A)``), from the data's transitions rather than the decoder's. A weight of
+        a few tens moves the choice between first codes whose advantages differ by 1-2 reward units (the spread
+        among a trained hopper prior's likely codes) while a decoded fall, worth hundreds, still decides
     """
 
     horizon: int = 15
@@ -114,13 +141,25 @@ class PlannerConfig:
     deduplicate: bool = True
     first_action_average: int = 1
     bootstrap: str = "decoded"
+    first_action_advantage: float = 0.0
+
+    def critic_settings(self) -> list[str]:
+        """The settings that plan with the model's value critic, as ``name=value`` (empty: it is not used)."""
+        uses = [f"{name}='critic'" for name in ("bootstrap", "planner") if getattr(self, name) == "critic"]
+        if self.first_action_advantage != 0:
+            uses.append(f"first_action_advantage={self.first_action_advantage!r}")
+        return uses
+
+    def plan_length(self, latent_step: int) -> int:
+        """The decoded steps of a plan: the horizon, or the first code's L steps for the ``"critic"`` planner."""
+        return latent_step if self.planner == "critic" else self.horizon
 
     def validate(self, latent_step: int, n_codes: int, sequence_length: int) -> None:
         """Raise a ValueError naming expected and given for settings the model cannot plan with."""
         check_setting_types(
             self,
             integers=("horizon", "beam_width", "expansion", "n_samples", "first_action_average"),
-            numbers=("discount", "ood_weight", "prob_threshold"),
+            numbers=("discount", "ood_weight", "prob_threshold", "first_action_advantage"),
             flags=("without_replacement", "use_cache", "float32_objective", "stream_per_decision", "deduplicate"),
         )
         if not 0.0 < self.discount <= 1.0:
@@ -137,6 +176,20 @@ class PlannerConfig:
             raise ValueError(f"horizon must be a positive multiple of latent_step={latent_step}, got {self.horizon}")
         if self.horizon > sequence_length:
             raise ValueError(f"horizon must be <= the training sequence_length={sequence_length}, got {self.horizon}")
+        if not 0.0 <= self.first_action_advantage < math.inf:
+            raise ValueError(
+                f"first_action_advantage must be a finite number >= 0 (a weight), got {self.first_action_advantage}"
+            )
+        if self.planner == "critic" and self.first_action_advantage != 0:
+            raise ValueError(
+                "planner='critic' ranks first codes by Q(s, a_1) already: expected first_action_advantage=0 with it, "
+                f"got {self.first_action_advantage}"
+            )
+        if self.planner == "critic" and self.bootstrap == "critic":
+            raise ValueError(
+                "planner='critic' scores first codes by Q(s, a_1) and has no bootstrap: expected bootstrap='decoded' "
+                "with it, got bootstrap='critic'"
+            )
         if min(self.beam_width, self.expansion, self.n_samples, self.first_action_average) < 1:
             raise ValueError(
                 "beam_width, expansion, n_samples and first_action_average must be positive, "
@@ -158,6 +211,7 @@ class Plan:
     """The best plan for each of N observations.
 
     :param trajectory: de-normalised decoded steps (N, H, token_dim): state, action, reward, value, flag probability
+        (L steps, not H, for the ``"critic"`` planner: :meth:`PlannerConfig.plan_length`)
     :param codes: code indices (N, H // L)
     :param objective: Eq. 4 of each plan (N,)
     :param predicted_return: the return part of the objective, without the penalty (N,)
@@ -232,6 +286,8 @@ class _Rows:
     :param ret: discounted reward sums (None before the first step)
     :param alive: whether no step so far is flagged past the episode end (None before the first step)
     :param typical: the ``"entropy"`` threshold's sums (None before the first step or under another rule)
+    :param advantage: ``first_action_advantage`` times the critic's advantage of the first action (None before the
+        first step or without the setting)
     """
 
     env: torch.Tensor
@@ -242,6 +298,7 @@ class _Rows:
     ret: torch.Tensor | None = None
     alive: torch.Tensor | None = None
     typical: torch.Tensor | None = None
+    advantage: torch.Tensor | None = None
 
 
 @dataclass
@@ -274,6 +331,7 @@ class _Candidates:
     alive: torch.Tensor | None = None
     predicted: torch.Tensor | None = None
     objective: torch.Tensor | None = None
+    advantage: torch.Tensor | None = None  # see _Rows
 
 
 @dataclass
@@ -328,7 +386,8 @@ class LatentPlanner:
     :param token_mean: per-column mean to de-normalise decoded tokens (token_dim,)
     :param token_std: per-column std to de-normalise decoded tokens (token_dim,)
     :param config: planner settings
-    :param critic: the value critic ``bootstrap="critic"`` plans with (on normalised states, values in reward units)
+    :param critic: the value critic that ``bootstrap="critic"`` and the ``"critic"`` planner plan with (on normalised
+        states and actions, values in reward units)
     """
 
     def __init__(
@@ -341,8 +400,11 @@ class LatentPlanner:
         critic: ExpectileCritic | None = None,
     ) -> None:
         config.validate(vqvae.latent_step, prior.n_codes, vqvae.sequence_length)
-        if config.bootstrap == "critic" and critic is None:
-            raise ValueError("bootstrap='critic' needs the model's value critic: expected critic=ExpectileCritic, got None")
+        if config.critic_settings() and critic is None:
+            raise ValueError(
+                f"{', '.join(config.critic_settings())} plan with the model's value critic: expected "
+                "critic=ExpectileCritic, got None"
+            )
         self.vqvae, self.prior, self.config, self.critic = vqvae, prior, config, critic
         self.token_mean, self.token_std = token_mean, token_std
         # the objective's columns of the decoder head, in float32 under float32_objective (see the config)
@@ -382,13 +444,14 @@ class LatentPlanner:
             first, beam, expansion = config.beam_width * config.expansion, config.beam_width, config.expansion
         else:
             first, beam, expansion = config.n_samples, config.n_samples, 1
+        n_codes = 1 if config.planner == "critic" else config.horizon // self.vqvae.latent_step
         device = observation.device
         autocast = torch.is_autocast_enabled(device.type)
         decoder_dtype = self.vqvae.decoder_dtype if not autocast else torch.bfloat16
         prior_dtype = self.prior.dtype if not autocast else torch.bfloat16
         return _Search(
             n_envs=n_envs,
-            n_codes=config.horizon // self.vqvae.latent_step,
+            n_codes=n_codes,
             first=first,
             beam=beam,
             expansion=expansion,
@@ -459,6 +522,9 @@ class LatentPlanner:
         """Eq. 4 of every candidate: discounted rewards, the bootstrap value and the OOD penalty."""
         assert candidates.features is not None
         config, latent_step = self.config, self.vqvae.latent_step
+        if config.planner == "critic":
+            self._score_first_actions(search, candidates)
+            return
         new_steps = self.objective_head(candidates.features)[candidates.ids]
         ret, alive, value = self._accumulate(new_steps, t, search.step_discounts, candidates.parent, rows.ret, rows.alive)
         n_steps = (t + 1) * latent_step
@@ -471,6 +537,32 @@ class LatentPlanner:
         threshold = self._ood_threshold(t, search.n_codes, search.log_beta, candidates.typical)
         candidates.ret, candidates.alive, candidates.predicted = ret, alive, predicted
         candidates.objective = predicted + config.ood_weight * candidates.log_prob.clamp(max=threshold)
+        if config.first_action_advantage:
+            # a candidate's first action is its first code's: computed once at the first step, then inherited
+            if t == 0:
+                q_value, observation = self._first_action_values(search, candidates)
+                value = self.critic.value(observation)[candidates.ids]  # type: ignore[union-attr]
+                candidates.advantage = config.first_action_advantage * (q_value - value)
+            else:
+                assert rows.advantage is not None
+                candidates.advantage = rows.advantage[candidates.parent]
+            candidates.objective = candidates.objective + candidates.advantage
+
+    def _first_action_values(self, search: _Search, candidates: _Candidates) -> tuple[torch.Tensor, torch.Tensor]:
+        """The critic's Q(s, a_1) of every first-step candidate's decoded first action (once per distinct candidate),
+        and the distinct candidates' normalised observations."""
+        assert self.critic is not None and candidates.features is not None
+        observation = search.observation[candidates.env[candidates.id_candidates]].float()
+        steps = self.vqvae.features_to_steps(candidates.features[:, :1], observation)
+        q_value = self.critic.action_value(observation, steps[:, 0, self.vqvae.layout.action].float())
+        return q_value[candidates.ids], observation
+
+    def _score_first_actions(self, search: _Search, candidates: _Candidates) -> None:
+        """The ``"critic"`` planner's score of first codes: Q(s, a_1) of the decoded first action, plus the penalty."""
+        q_value, _ = self._first_action_values(search, candidates)
+        threshold = self._ood_threshold(0, 1, search.log_beta, candidates.typical)
+        candidates.ret, candidates.alive, candidates.predicted = q_value, torch.ones_like(q_value), q_value
+        candidates.objective = q_value + self.config.ood_weight * candidates.log_prob.clamp(max=threshold)
 
     def _select(self, search: _Search, rows: _Rows, candidates: _Candidates, trace: _Trace) -> _Rows:
         """Keep the best ``beam`` candidates of every observation as the next rows; reorder the caches to match."""
@@ -497,6 +589,7 @@ class LatentPlanner:
             ret=candidates.ret[selected],
             alive=candidates.alive[selected],
             typical=candidates.typical[selected] if candidates.typical is not None else None,
+            advantage=candidates.advantage[selected] if candidates.advantage is not None else None,
         )
 
     def _best_plan(self, search: _Search, candidates: _Candidates, trace: _Trace) -> Plan:
@@ -589,6 +682,8 @@ class LatentPlanner:
     def _ood_threshold(self, t: int, n_codes: int, log_beta: float, typical: torch.Tensor | None) -> torch.Tensor | float:
         """The penalty's threshold after code t (0-based) of n_codes, per :data:`OOD_THRESHOLDS`."""
         rule = self.config.ood_threshold
+        if rule == "none":
+            return 0.0  # ln p <= 0: the clamp keeps every log-probability
         if rule == "horizon":
             return n_codes * log_beta
         if rule == "entropy":

@@ -34,10 +34,13 @@ def decision_seed(planning_seed: int, env: int, decision: int) -> int:
 PlanState = tuple[np.ndarray, np.ndarray, np.ndarray]
 
 
-def check_replan_every(replan_every: Any, horizon: int) -> None:
-    """Raise a ValueError naming expected and given unless ``replan_every`` is an integer in [1, horizon]."""
-    if not is_integer(replan_every) or not 1 <= replan_every <= horizon:
-        raise ValueError(f"replan_every must be an integer in [1, horizon={horizon}], got {replan_every!r}")
+def check_replan_every(replan_every: Any, plan_length: int) -> None:
+    """Raise a ValueError naming expected and given unless ``replan_every`` is an integer in [1, plan_length]."""
+    if not is_integer(replan_every) or not 1 <= replan_every <= plan_length:
+        raise ValueError(
+            f"replan_every must be an integer in [1, plan length={plan_length}] (the horizon; L for planner='critic'), "
+            f"got {replan_every!r}"
+        )
 
 
 class TAPPolicy(PlanningPolicy):
@@ -217,12 +220,12 @@ class TAPPolicy(PlanningPolicy):
         if not isinstance(config, PlannerConfig):
             raise ValueError(f"expected PlannerConfig planning settings, got {type(config).__name__}")
         config.validate(self.vqvae.latent_step, self.prior.n_codes, self.vqvae.sequence_length)
-        if config.bootstrap == "critic" and self.critic is None:
+        if config.critic_settings() and self.critic is None:
             raise ValueError(
-                "bootstrap='critic' plans with the value critic, but this model was trained without one: expected a "
-                "model trained with TAP(value_critic=True), got value_critic=False (use bootstrap='decoded')"
+                f"{config.critic_settings()[0]} plans with the value critic, but this model has none: expected a model "
+                "trained with TAP(value_critic=True) or given one by TAP.add_value_critic(), got value_critic=False"
             )
-        check_replan_every(extras["replan_every"], config.horizon)
+        check_replan_every(extras["replan_every"], config.plan_length(self.vqvae.latent_step))
         super().check_planning(config, extras)
 
     @property
@@ -391,7 +394,7 @@ class TAPPolicy(PlanningPolicy):
     def _continued_plans(self, state: tuple[np.ndarray, ...] | None, n_envs: int) -> tuple[np.ndarray, np.ndarray]:
         """Copies of the plans of ``state`` and their executed counts; every env due to plan when ``state`` is None, is
         for another number of envs, or was planned under other settings."""
-        horizon = self.planning.horizon
+        horizon = self.planning.plan_length(self.vqvae.latent_step)
         if state is not None and len(state) == 3:
             actions, executed, version = (np.asarray(part) for part in state)
             if actions.shape == (n_envs, horizon, self.action_dim) and version.tolist() == [self._planning_version]:

@@ -86,7 +86,7 @@ def _check_critic_options(
     critic_updates: int,
     critic_batch_size: int,
     critic_learning_rate: float,
-    bootstrap: str,
+    planning: PlannerConfig,
 ) -> None:
     if not isinstance(value_critic, bool | np.bool_):
         raise ValueError(f"value_critic must be True or False, got {value_critic!r}")
@@ -97,9 +97,10 @@ def _check_critic_options(
             raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
     if not is_number(critic_learning_rate) or not math.isfinite(critic_learning_rate) or critic_learning_rate <= 0:
         raise ValueError(f"critic_learning_rate must be a finite number > 0, got {critic_learning_rate!r}")
-    if bootstrap == "critic" and not value_critic:
+    if planning.critic_settings() and not value_critic:
         raise ValueError(
-            "bootstrap='critic' plans with the value critic: expected value_critic=True with it, got value_critic=False"
+            f"{planning.critic_settings()[0]} plans with the value critic: expected value_critic=True with it, "
+            "got value_critic=False"
         )
 
 
@@ -158,12 +159,14 @@ class TAP(OfflineAlgorithm):
     :param expansion: expansion factor E
     :param ood_weight: alpha of the OOD penalty
     :param prob_threshold: beta of the OOD penalty
-    :param planner: "beam", "prior" (direct sampling) or "uniform"
-    :param n_samples: sequences of the direct-sampling planners
+    :param planner: "beam", "prior" (direct sampling), "uniform" or "critic" (the first code only, ``n_samples`` prior
+        draws ranked by the value critic's Q(s, a_1); needs ``value_critic``); see :data:`sb3_tap.tap.planning.PLANNERS`
+    :param n_samples: sequences (first codes for "critic") of the sampling planners
     :param without_replacement: sample distinct codes
     :param use_cache: key/value caches during planning
     :param ood_threshold: where the OOD penalty starts: "cumulative" (n ln beta after n codes), "horizon" (the reference
-        implementation's (H / L) ln beta at every step) or "entropy" (relative to a typical draw of the prior); see
+        implementation's (H / L) ln beta at every step), "entropy" (relative to a typical draw of the prior) or "none"
+        (alpha ln p on every candidate); see
         :data:`sb3_tap.tap.planning.OOD_THRESHOLDS`
     :param float32_objective: under ``mixed_precision``, compute the prior's logits and the objective's columns in
         float32
@@ -175,6 +178,9 @@ class TAP(OfflineAlgorithm):
         or "critic" (the value critic at the last decoded state; needs ``value_critic``; measured on 4 hopper models,
         20 paired episodes each: +36.6, -54.0, -36.4 and +0.6 points, so no default uses it; study README, section
         11); see :data:`sb3_tap.tap.planning.BOOTSTRAPS`
+    :param first_action_advantage: weight w of the value critic's advantage of a candidate's decoded first action,
+        ``w * (Q(s, a_1) - V(s))``, added to the beam's objective (0: the paper's objective; needs ``value_critic``); see
+        :class:`~sb3_tap.tap.planning.PlannerConfig`
     :param replan_every: execute this many actions of a plan before planning again (1: replan every step); the plans
         being executed travel in the ``state`` that ``predict`` returns (pass it back, as ``evaluate_policy`` does)
     :param planning_seed: seed of the planner under ``deterministic=True``
@@ -240,6 +246,7 @@ class TAP(OfflineAlgorithm):
         stream_per_decision: bool = False,
         first_action_average: int = 1,
         bootstrap: str = "decoded",
+        first_action_advantage: float = 0.0,
         replan_every: int = 1,
         planning_seed: int = 0,
         **kwargs: Any,
@@ -259,12 +266,6 @@ class TAP(OfflineAlgorithm):
         self.terminal_reward, self.reward_stats, self.loss_weighting = terminal_reward, reward_stats, loss_weighting
         self.learning_rate_schedule, self.warmup = learning_rate_schedule, warmup
         self.termination_oversampling, self.flag_truncations = termination_oversampling, bool(flag_truncations)
-        _check_critic_options(
-            value_critic, critic_expectile, critic_updates, critic_batch_size, critic_learning_rate, bootstrap
-        )
-        self.value_critic, self.critic_expectile = bool(value_critic), critic_expectile
-        self.critic_updates, self.critic_batch_size = int(critic_updates), int(critic_batch_size)
-        self.critic_learning_rate = critic_learning_rate
         planning = PlannerConfig(
             horizon=horizon,
             beam_width=beam_width,
@@ -281,7 +282,14 @@ class TAP(OfflineAlgorithm):
             stream_per_decision=stream_per_decision,
             first_action_average=first_action_average,
             bootstrap=bootstrap,
+            first_action_advantage=first_action_advantage,
         )
+        _check_critic_options(
+            value_critic, critic_expectile, critic_updates, critic_batch_size, critic_learning_rate, planning
+        )
+        self.value_critic, self.critic_expectile = bool(value_critic), critic_expectile
+        self.critic_updates, self.critic_batch_size = int(critic_updates), int(critic_batch_size)
+        self.critic_learning_rate = critic_learning_rate
         # handed to the policy when it is built (OfflineAlgorithm._restore_planning_state): it holds them from then on
         self._planning_state = PlanningState(planning, {"replan_every": replan_every, "planning_seed": planning_seed})
         self.prior_start_update: int | None = None
