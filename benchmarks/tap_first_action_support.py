@@ -7,12 +7,12 @@ value critic).
         --steps 5 100 --out benchmarks/results/tap_ablations/critic_selection/first_action_support.md
 
 At step k of every ``--every``-th episode of the run's dataset, every code of the codebook is decoded on the state, and
-three first actions are compared with the action the data took there: the code the ``"critic"`` planner would pick
-among the prior's likely codes (p >= beta; Q(s, a_1) of the decoded first action), the prior's most likely code, and
-the data's own action. Per model and step: the critic's advantage Q - V of each (reward units) and the mean squared
-distance of the decoded actions to the data's action (normalised units, per action column). A selection by Q can only
-be as good as the decoded actions it ranks: where they lie far from the data's, Q is read outside the actions it was
-trained on.
+three first actions are compared with the action the data took there: the likely code (p >= beta) whose decoded first
+action has the highest Q(s, a_1) (what the ``"critic"`` planner's penalty leaves to Q when all codes are drawn; the
+planner itself ranks ``n_samples`` draws), the prior's most likely code, and the data's own action. Per model and
+step: the critic's advantage Q - V of each (reward units) and the mean squared distance of the decoded actions to the
+data's action (normalised units, per action column). A selection by Q can only be as good as the decoded actions it
+ranks: where they lie far from the data's, Q is read outside the actions it was trained on.
 """
 
 from __future__ import annotations
@@ -53,8 +53,10 @@ def measure(run_path: Path, step: int, every: int) -> dict[str, float]:
             decoded = policy.vqvae.decode(codes, state)[:, 0, layout.action]
             q_value = policy.critic.action_value(state, decoded)
             value = float(policy.critic.value(x[i : i + 1])[0])
-            picked = int(torch.where(log_p[i] >= log_beta, q_value, torch.tensor(-math.inf)).argmax())
             mode = int(log_p[i].argmax())
+            likely = log_p[i] >= log_beta
+            # no code reaches beta: the penalty then favours the likeliest codes, so the pick is the mode's
+            picked = int(torch.where(likely, q_value, torch.tensor(-math.inf)).argmax()) if likely.any() else mode
             rows.append(
                 (
                     float(policy.critic.action_value(x[i : i + 1], data_action[i : i + 1])[0]) - value,

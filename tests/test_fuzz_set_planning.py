@@ -153,6 +153,8 @@ def valid_changes(draw: st.DrawFn, cls: type[OfflineAlgorithm]) -> dict[str, Any
     changes = {name: draw(knobs[name]) for name in names}
     if cls is TAP and changes.get("planner", "beam") != "beam":
         changes["n_samples"] = draw(knobs["n_samples"])  # <= n_codes, which sampling without replacement needs
+    if cls is TAP and changes.get("ood_threshold") == "none" and changes.get("ood_weight") == math.inf:
+        changes["ood_weight"] = 500.0  # 'none' weighs ln p = 0 too, and inf * 0 is undefined: refused
     if cls is TAP and draw(st.booleans()):
         changes["replan_every"] = draw(integers(1, changes.get("horizon", tiny_settings(TAP)["horizon"])))
     return changes

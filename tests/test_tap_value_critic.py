@@ -107,13 +107,23 @@ def normalized(policy: TAPPolicy, values: torch.Tensor, columns: slice) -> torch
     return (values - policy.token_mean[columns]) / policy.token_std[columns]
 
 
-def test_first_action_advantage_adds_w_times_the_critics_advantage_to_the_objective() -> None:
-    policy = critic_policy(first_action_advantage=7.0, ood_weight=3.0, prob_threshold=0.3)
+@pytest.mark.parametrize(
+    "planner_kwargs",
+    [{}, {"deduplicate": False}, {"planner": "prior", "n_samples": 16}, {"first_action_average": 3}],
+)
+def test_first_action_advantage_adds_w_times_the_critics_advantage_to_the_objective(
+    planner_kwargs: dict[str, Any],
+) -> None:
+    policy = critic_policy(first_action_advantage=7.0, ood_weight=3.0, prob_threshold=0.3, **planner_kwargs)
     assert policy.critic is not None
     observations = torch.randn(3, OBS_DIM)
     plan = policy.plan(observations, deterministic=True)
     state = policy.normalize_observation(observations)
     action = normalized(policy, plan.trajectory[:, 0, policy.layout.action], policy.layout.action)
+    if planner_kwargs.get("first_action_average", 1) > 1:  # the executed action is a mean: decode the plan's own code
+        with torch.no_grad():
+            steps = policy.vqvae.decode(policy.vqvae.quantizer.embedding[plan.codes[:, :1]], state)
+        action = steps[:, 0, policy.layout.action]
     with torch.no_grad():
         advantage = policy.critic.action_value(state, action) - policy.critic.value(state)
     n_codes = plan.codes.shape[1]
@@ -133,7 +143,7 @@ def test_first_action_advantage_batched_cached_and_single_plans_agree(use_cache:
     policy = critic_policy(first_action_advantage=20.0, use_cache=use_cache)
     observations = torch.randn(3, OBS_DIM)
     batched = policy.plan(observations, deterministic=True)
-    reference = critic_policy(first_action_advantage=20.0, use_cache=True).plan(observations, deterministic=True)
+    reference = critic_policy(first_action_advantage=20.0, use_cache=not use_cache).plan(observations, deterministic=True)
     assert torch.equal(batched.codes, reference.codes)
     torch.testing.assert_close(batched.objective, reference.objective, atol=1e-3, rtol=1e-5)
     for i in range(3):
@@ -188,6 +198,19 @@ def test_critic_planner_batched_and_single_plans_agree() -> None:
         single = policy.plan(observations[i : i + 1], deterministic=True)
         assert torch.equal(single.codes[0], batched.codes[i])
         torch.testing.assert_close(single.trajectory[0], batched.trajectory[i], atol=1e-5, rtol=1e-5)
+
+
+def test_critic_planning_settings_survive_save_and_load(tiny_dataset_id: str, tmp_path: Path) -> None:
+    model = tiny_tap(tiny_dataset_id, value_critic=True, planner="critic", n_samples=32, ood_threshold="none")
+    observation = np.zeros((3, OBS_DIM), dtype=np.float32)
+    planned, _ = model.predict(observation, deterministic=True)
+    model.save(tmp_path / "critic_planner")
+    loaded = TAP.load(tmp_path / "critic_planner")
+    assert loaded.planning == model.planning
+    np.testing.assert_array_equal(loaded.predict(observation, deterministic=True)[0], planned)
+    loaded.set_planning(planner="beam", ood_threshold="cumulative", first_action_advantage=4.0)
+    loaded.save(tmp_path / "advantage")
+    assert TAP.load(tmp_path / "advantage").planning.first_action_advantage == 4.0
 
 
 def test_critic_planner_executes_its_plan_of_l_steps_with_replan_every(tiny_dataset_id: str) -> None:
@@ -308,6 +331,12 @@ def test_add_value_critic_keeps_decoded_plans_and_saves_the_critic(tiny_dataset_
         (
             dict(value_critic=True, planner="critic", first_action_advantage=5.0),
             "planner='critic' ranks first codes by Q\\(s, a_1\\) already: expected first_action_advantage=0",
+        ),
+        (dict(value_critic=True, first_action_advantage="0.5"), "first_action_advantage must be"),
+        (dict(first_action_advantage=True), "first_action_advantage must be"),
+        (
+            dict(ood_threshold="none", ood_weight=float("inf")),
+            "ood_threshold='none' weighs every log-probability.*expected a finite ood_weight with it, got inf",
         ),
         (dict(bootstrap="value"), r"bootstrap must be one of \('decoded', 'critic'\), got 'value'"),
         (dict(value_critic="yes"), "value_critic must be True or False, got 'yes'"),

@@ -1,6 +1,7 @@
 """In-sample value learning by expectile regression (IQL's critic: Kostrikov, Nair & Levine, ICLR 2022).
 
-Shared by IQL and by TAP's value critic (``TAP(value_critic=True)``); neither queries Q on an action outside the data:
+Shared by IQL and by TAP's value critic (``TAP(value_critic=True)``); neither trains Q on an action outside the data
+(TAP's planner may then read Q at decoded actions, see :data:`sb3_tap.tap.planning.PLANNERS`):
 
 - V(s) regresses the target critics' min Q(s, a) on dataset actions with an asymmetric squared loss: with expectile
   tau > 0.5, V approaches an upper expectile of Q over the behaviour's actions (an in-sample "max", so a state from

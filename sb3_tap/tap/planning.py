@@ -11,9 +11,8 @@ reward is counted exactly once. Steps the decoder flags as past the episode end 
 step after one) contribute no reward and no bootstrap. With ``bootstrap="critic"`` the last decoded step's reward and
 decoded value give way to a learned V(s_(m-1)) of its decoded state (:data:`BOOTSTRAPS`). The ``"critic"`` planner
 (:data:`PLANNERS`) searches the first code only: ``n_samples`` prior draws, each scored by the critic's Q(s, a_1) of
-its decoded first action plus the same penalty, ``Q + alpha * min(ln p(z_1 | s), ln beta)``. With
-``first_action_advantage = w > 0`` the beam search adds ``w * (Q(s, a_1) - V(s))``, the critic's advantage of the
-candidate's decoded first action, to Eq. 4.
+its decoded first action plus the ``ood_threshold`` rule's penalty for one code. With ``first_action_advantage = w >
+0`` every candidate's objective gains ``w * (Q(s, a_1) - V(s))``, the critic's advantage of its decoded first action.
 
 The prior and the decoder are causal, so extending a candidate never changes what was decoded before: with
 ``use_cache`` both keep key/value caches across beam steps (reordered when beams are re-selected) and only the new code
@@ -32,7 +31,7 @@ from typing import TYPE_CHECKING
 import torch
 import torch.nn.functional as F
 
-from sb3_tap.common.settings import check_setting_types
+from sb3_tap.common.settings import check_setting_types, is_number
 from sb3_tap.common.transformer import KVCache
 from sb3_tap.tap.prior import LatentPrior
 from sb3_tap.tap.vqvae import DecodingContext, TrajectoryVQVAE
@@ -45,12 +44,13 @@ if TYPE_CHECKING:
 #: - ``"beam"``: the paper's beam search over the H / L codes (Algorithm 1).
 #: - ``"prior"`` / ``"uniform"``: ``n_samples`` whole sequences drawn from the prior / uniformly, scored by Eq. 4.
 #: - ``"critic"``: ``n_samples`` first codes drawn from the prior, each scored by the model's expectile critic at the
-#:   current state and the code's decoded first action, ``Q(s, a_1) + alpha * min(ln p(z_1 | s), ln beta)``; the plan
-#:   is that code's L decoded steps. Not in the paper: it selects among the prior's in-distribution actions by a
-#:   learned Q at every decision, as IDQL and SfBC select among behaviour-model samples. Because the ranking is
-#:   repeated at every step, the policy it acts by is the greedy one that an expectile Q is the value of. A bootstrap
-#:   at a decoded state ``bootstrap="critic"`` has no such match: its value is that of a policy the rest of the
-#:   beam's plan does not follow.
+#:   current state and the code's decoded first action, ``Q(s, a_1) + alpha * min(ln p(z_1 | s), threshold_1)``; the
+#:   plan is that code's L decoded steps. Not in the paper: it selects among the prior's in-distribution codes by a
+#:   learned Q at every decision, as IDQL and SfBC select among behaviour-model samples. With ``replan_every=1`` the
+#:   ranking is repeated at every step, so the policy it acts by is the greedy one that an expectile Q is the value of;
+#:   a bootstrap at a decoded state (``bootstrap="critic"``) has no such match: its value is that of a policy the rest
+#:   of the beam's plan does not follow. Q is read at decoded actions, outside the data's own: it can only rank well
+#:   what the decoder decodes well (``benchmarks/tap_first_action_support.py``).
 PLANNERS = ("beam", "prior", "uniform", "critic")
 
 #: Where the OOD penalty ``alpha * min(ln p(z_1..z_n | s), threshold_n)`` starts to act, after n of the H / L codes:
@@ -62,10 +62,10 @@ PLANNERS = ("beam", "prior", "uniform", "critic")
 #: - ``"entropy"``: ``sum_i -H_i + n * ln(beta)``, with H_i the entropy of the prior distribution the candidate's i-th
 #:   code was drawn from: the penalty acts on codes more than a factor beta less likely than a typical draw of the
 #:   prior, whatever the prior's own spread (a peaked prior gets a strict threshold, a flat one a loose one).
-#: - ``"none"``: no threshold, ``alpha * ln p`` on every candidate. The best candidate is then the mode of
-#:   ``p(z | s) * exp(g / alpha)``, a prior tilted by the predicted return g; with the ``"critic"`` planner's g = Q(s, a_1)
-#:   that is the policy IQL's advantage-weighted regression extracts, ``mu(a | s) exp(beta A(s, a))`` with beta = 1 /
-#:   alpha (alpha in the rewards' units per nat).
+#: - ``"none"``: no threshold, ``alpha * ln p`` on every candidate. The best candidate is then the best of the
+#:   candidates under ``p(z | s) * exp(g / alpha)``, a prior tilted by the predicted return g (its mode, when every code
+#:   is a candidate); with the ``"critic"`` planner's g = Q(s, a_1) that is the policy IQL's advantage-weighted
+#:   regression extracts, ``mu(a | s) exp(beta A(s, a))`` with beta = 1 / alpha (alpha in the rewards' units per nat).
 OOD_THRESHOLDS = ("cumulative", "horizon", "entropy", "none")
 
 #: What a candidate of m decoded steps is worth after its planned rewards:
@@ -146,13 +146,31 @@ class PlannerConfig:
     def critic_settings(self) -> list[str]:
         """The settings that plan with the model's value critic, as ``name=value`` (empty: it is not used)."""
         uses = [f"{name}='critic'" for name in ("bootstrap", "planner") if getattr(self, name) == "critic"]
-        if self.first_action_advantage != 0:
+        # a weight that is not a positive number is refused by validate, with its own message
+        if is_number(self.first_action_advantage) and self.first_action_advantage > 0:
             uses.append(f"first_action_advantage={self.first_action_advantage!r}")
         return uses
 
     def plan_length(self, latent_step: int) -> int:
         """The decoded steps of a plan: the horizon, or the first code's L steps for the ``"critic"`` planner."""
         return latent_step if self.planner == "critic" else self.horizon
+
+    def _validate_critic_settings(self) -> None:
+        """The checks of the settings that plan with the value critic (their types are checked already)."""
+        if not 0.0 <= self.first_action_advantage < math.inf:
+            raise ValueError(
+                f"first_action_advantage must be a finite number >= 0 (a weight), got {self.first_action_advantage}"
+            )
+        if self.planner == "critic" and self.first_action_advantage != 0:
+            raise ValueError(
+                "planner='critic' ranks first codes by Q(s, a_1) already: expected first_action_advantage=0 with it, "
+                f"got {self.first_action_advantage}"
+            )
+        if self.planner == "critic" and self.bootstrap == "critic":
+            raise ValueError(
+                "planner='critic' scores first codes by Q(s, a_1) and has no bootstrap: expected bootstrap='decoded' "
+                "with it, got bootstrap='critic'"
+            )
 
     def validate(self, latent_step: int, n_codes: int, sequence_length: int) -> None:
         """Raise a ValueError naming expected and given for settings the model cannot plan with."""
@@ -176,19 +194,11 @@ class PlannerConfig:
             raise ValueError(f"horizon must be a positive multiple of latent_step={latent_step}, got {self.horizon}")
         if self.horizon > sequence_length:
             raise ValueError(f"horizon must be <= the training sequence_length={sequence_length}, got {self.horizon}")
-        if not 0.0 <= self.first_action_advantage < math.inf:
+        self._validate_critic_settings()
+        if self.ood_threshold == "none" and math.isinf(self.ood_weight):
             raise ValueError(
-                f"first_action_advantage must be a finite number >= 0 (a weight), got {self.first_action_advantage}"
-            )
-        if self.planner == "critic" and self.first_action_advantage != 0:
-            raise ValueError(
-                "planner='critic' ranks first codes by Q(s, a_1) already: expected first_action_advantage=0 with it, "
-                f"got {self.first_action_advantage}"
-            )
-        if self.planner == "critic" and self.bootstrap == "critic":
-            raise ValueError(
-                "planner='critic' scores first codes by Q(s, a_1) and has no bootstrap: expected bootstrap='decoded' "
-                "with it, got bootstrap='critic'"
+                "ood_threshold='none' weighs every log-probability, and ln p = 0 times an infinite weight is undefined: "
+                f"expected a finite ood_weight with it, got {self.ood_weight}"
             )
         if min(self.beam_width, self.expansion, self.n_samples, self.first_action_average) < 1:
             raise ValueError(
@@ -213,8 +223,9 @@ class Plan:
     :param trajectory: de-normalised decoded steps (N, H, token_dim): state, action, reward, value, flag probability
         (L steps, not H, for the ``"critic"`` planner: :meth:`PlannerConfig.plan_length`)
     :param codes: code indices (N, H // L)
-    :param objective: Eq. 4 of each plan (N,)
-    :param predicted_return: the return part of the objective, without the penalty (N,)
+    :param objective: Eq. 4 of each plan (N,), with ``first_action_advantage``'s term when it is set
+    :param predicted_return: the return part of the objective, without the penalty and that term (N,); Q(s, a_1) for
+        the ``"critic"`` planner
     :param log_prob: log p(codes | s) under the prior (N,)
     :param candidates: per search step, (distinct candidates decoded, candidates) over all N observations
     """
@@ -347,6 +358,7 @@ class _Search:
     decoding: DecodingContext
     prior_observation: torch.Tensor  # normalised observations in the prior's dtype
     observation: torch.Tensor  # normalised observations in the decoder's dtype
+    critic_observation: torch.Tensor  # normalised observations in float32 (the critic's dtype)
     step_discounts: torch.Tensor  # gamma^i for the L steps of a code
     log_beta: float
     prior_cache: KVCache | None
@@ -459,6 +471,7 @@ class LatentPlanner:
             decoding=self.vqvae.decoding_context(observation),
             prior_observation=observation.to(prior_dtype),
             observation=observation.to(decoder_dtype),
+            critic_observation=observation.float(),
             step_discounts=config.discount ** torch.arange(self.vqvae.latent_step, device=device, dtype=torch.float32),
             log_beta=math.log(config.prob_threshold),
             prior_cache=self.prior.new_cache() if config.use_cache else None,
@@ -540,26 +553,27 @@ class LatentPlanner:
         if config.first_action_advantage:
             # a candidate's first action is its first code's: computed once at the first step, then inherited
             if t == 0:
-                q_value, observation = self._first_action_values(search, candidates)
-                value = self.critic.value(observation)[candidates.ids]  # type: ignore[union-attr]
+                assert self.critic is not None
+                # V(s) is one number per observation: it shifts the objective (reads as an advantage), not the ranking
+                value = self.critic.value(search.critic_observation)[candidates.env]
+                q_value = self._first_action_values(search, candidates)
                 candidates.advantage = config.first_action_advantage * (q_value - value)
             else:
                 assert rows.advantage is not None
                 candidates.advantage = rows.advantage[candidates.parent]
             candidates.objective = candidates.objective + candidates.advantage
 
-    def _first_action_values(self, search: _Search, candidates: _Candidates) -> tuple[torch.Tensor, torch.Tensor]:
-        """The critic's Q(s, a_1) of every first-step candidate's decoded first action (once per distinct candidate),
-        and the distinct candidates' normalised observations."""
+    def _first_action_values(self, search: _Search, candidates: _Candidates) -> torch.Tensor:
+        """The critic's Q(s, a_1) of every first-step candidate's decoded first action (once per distinct candidate)."""
         assert self.critic is not None and candidates.features is not None
-        observation = search.observation[candidates.env[candidates.id_candidates]].float()
-        steps = self.vqvae.features_to_steps(candidates.features[:, :1], observation)
-        q_value = self.critic.action_value(observation, steps[:, 0, self.vqvae.layout.action].float())
-        return q_value[candidates.ids], observation
+        env = candidates.env[candidates.id_candidates]
+        steps = self.vqvae.features_to_steps(candidates.features[:, :1], search.observation[env])
+        q_value = self.critic.action_value(search.critic_observation[env], steps[:, 0, self.vqvae.layout.action].float())
+        return q_value[candidates.ids]
 
     def _score_first_actions(self, search: _Search, candidates: _Candidates) -> None:
         """The ``"critic"`` planner's score of first codes: Q(s, a_1) of the decoded first action, plus the penalty."""
-        q_value, _ = self._first_action_values(search, candidates)
+        q_value = self._first_action_values(search, candidates)
         threshold = self._ood_threshold(0, 1, search.log_beta, candidates.typical)
         candidates.ret, candidates.alive, candidates.predicted = q_value, torch.ones_like(q_value), q_value
         candidates.objective = q_value + self.config.ood_weight * candidates.log_prob.clamp(max=threshold)

@@ -70,7 +70,8 @@ class TAPPolicy(PlanningPolicy):
     :param mixed_precision: plan with bfloat16 copies of the networks (where the device has native bfloat16)
     :param replan_every: actions of a plan each env executes before it plans again (1: replan every step)
     :param value_critic: also hold an :class:`~sb3_tap.common.expectile.ExpectileCritic` (V(s) by expectile
-        regression on the dataset's transitions; the planner bootstraps with it under ``bootstrap="critic"``)
+        regression on the dataset's transitions; the planning settings ``bootstrap="critic"``, ``planner="critic"`` and
+        ``first_action_advantage`` use it)
     :param critic_net_arch: hidden sizes of the critic's Q and V networks (IQL's 256 x 256 by default)
     :param critic_learning_rate: Adam learning rate of the critic's Q and V networks
     :param planner: deprecated name of ``planning`` (policy files saved before the rename)
@@ -220,9 +221,10 @@ class TAPPolicy(PlanningPolicy):
         if not isinstance(config, PlannerConfig):
             raise ValueError(f"expected PlannerConfig planning settings, got {type(config).__name__}")
         config.validate(self.vqvae.latent_step, self.prior.n_codes, self.vqvae.sequence_length)
-        if config.critic_settings() and self.critic is None:
+        uses = config.critic_settings()
+        if uses and self.critic is None:
             raise ValueError(
-                f"{config.critic_settings()[0]} plans with the value critic, but this model has none: expected a model "
+                f"{uses[0]} plans with the value critic, but this model has none: expected a model "
                 "trained with TAP(value_critic=True) or given one by TAP.add_value_critic(), got value_critic=False"
             )
         check_replan_every(extras["replan_every"], config.plan_length(self.vqvae.latent_step))

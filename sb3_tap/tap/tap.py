@@ -7,7 +7,8 @@ Training has the paper's two stages, counted in gradient updates by ``learn``:
 
 With ``value_critic=True`` an expectile value critic (IQL's V and twin Q, :mod:`sb3_tap.common.expectile`) also trains on
 the dataset's transitions through both stages (``critic_updates`` per update, its own networks and optimizers, the
-rewards the windows hold); the planner bootstraps with it under ``bootstrap="critic"``.
+rewards the windows hold); the planner uses it under ``bootstrap="critic"``, ``planner="critic"`` and
+``first_action_advantage`` (:class:`~sb3_tap.tap.planning.PlannerConfig`).
 
 ``predict`` plans in the latent space (beam search by default) and executes the first action of the best plan
 (or the next ``replan_every`` actions of it, carried between calls in SB3's ``state``: see :meth:`TAPPolicy.predict`).
@@ -97,11 +98,9 @@ def _check_critic_options(
             raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
     if not is_number(critic_learning_rate) or not math.isfinite(critic_learning_rate) or critic_learning_rate <= 0:
         raise ValueError(f"critic_learning_rate must be a finite number > 0, got {critic_learning_rate!r}")
-    if planning.critic_settings() and not value_critic:
-        raise ValueError(
-            f"{planning.critic_settings()[0]} plans with the value critic: expected value_critic=True with it, "
-            "got value_critic=False"
-        )
+    uses = planning.critic_settings()
+    if uses and not value_critic:
+        raise ValueError(f"{uses[0]} plans with the value critic: expected value_critic=True with it, got value_critic=False")
 
 
 class TAP(OfflineAlgorithm):
@@ -148,7 +147,8 @@ class TAP(OfflineAlgorithm):
         teach the flag (the reference flags every episode end)
     :param value_critic: also train an expectile value critic (IQL's V(s) and twin Q(s, a), on the dataset's
         transitions with the windows' rewards, termination penalty included, and ``discount``) alongside both stages,
-        for planning with ``bootstrap="critic"`` (not in the paper: its value is the decoded return-to-go). Its sizes:
+        for the planning settings that use it: ``bootstrap="critic"``, ``planner="critic"``, ``first_action_advantage``
+        (not in the paper: its value is the decoded return-to-go). Its sizes:
         ``policy_kwargs=dict(critic_net_arch=[256, 256])``
     :param critic_expectile: expectile of the critic's value regression (IQL's 0.7 for locomotion)
     :param critic_updates: critic updates per update of ``learn`` (each on its own minibatch)
@@ -179,8 +179,8 @@ class TAP(OfflineAlgorithm):
         20 paired episodes each: +36.6, -54.0, -36.4 and +0.6 points, so no default uses it; study README, section
         11); see :data:`sb3_tap.tap.planning.BOOTSTRAPS`
     :param first_action_advantage: weight w of the value critic's advantage of a candidate's decoded first action,
-        ``w * (Q(s, a_1) - V(s))``, added to the beam's objective (0: the paper's objective; needs ``value_critic``); see
-        :class:`~sb3_tap.tap.planning.PlannerConfig`
+        ``w * (Q(s, a_1) - V(s))``, added to every candidate's objective (0: the paper's objective; needs
+        ``value_critic``); see :class:`~sb3_tap.tap.planning.PlannerConfig`
     :param replan_every: execute this many actions of a plan before planning again (1: replan every step); the plans
         being executed travel in the ``state`` that ``predict`` returns (pass it back, as ``evaluate_policy`` does)
     :param planning_seed: seed of the planner under ``deterministic=True``
