@@ -1,0 +1,21 @@
+algo: cql
+datasets:
+- sb3tap/ant/medium-v0
+env: sb3tap/ant/medium-v0
+seed: 2
+profile: cpu
+tensorboard_log: null
+eval_freq: null
+eval_episodes: null
+n_timesteps: null
+params: []
+log_folder: logs
+run_dir: benchmarks/results/sweeps/cpu_hopper_halfcheetah_ant/cql/sb3tap-ant-medium-v0_seed2
+resume: null
+config_dir: null
+device: auto
+threads: 1
+verbose: 1
+progress_bar: false
+download: false
+video_freq: null
