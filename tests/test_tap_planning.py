@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 import torch
-from tiny_models import random_tap_policy
+from tiny_models import assert_batched_plans_match_single, random_tap_policy
 
 from sb3_tap.tap import TAPPolicy
 from sb3_tap.tap.planning import sample_codes
@@ -69,13 +69,7 @@ def test_plan_shapes_and_objective_match_hand_computation() -> None:
 
 
 def test_batched_plans_match_single_plans() -> None:
-    policy = make_policy()
-    observations = torch.randn(3, OBS_DIM)
-    batched = policy.plan(observations, deterministic=True)
-    for i in range(3):
-        single = policy.plan(observations[i : i + 1], deterministic=True)
-        assert torch.equal(single.codes[0], batched.codes[i])
-        torch.testing.assert_close(single.trajectory[0], batched.trajectory[i], atol=1e-5, rtol=1e-5)
+    assert_batched_plans_match_single(make_policy(), torch.randn(3, OBS_DIM))
 
 
 def test_deterministic_repeats_and_random_varies() -> None:

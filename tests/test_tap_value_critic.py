@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
-from tiny_models import random_tap_policy
+from tiny_models import assert_batched_plans_match_single, random_tap_policy
 
 from sb3_tap.common.expectile import expectile_loss, twin_q_loss
 from sb3_tap.data import TrajectoryWindows, load_episodes
@@ -191,13 +191,7 @@ def test_critic_planner_and_the_beam_choose_different_first_codes() -> None:
 
 
 def test_critic_planner_batched_and_single_plans_agree() -> None:
-    policy = critic_policy(planner="critic", n_samples=64)
-    observations = torch.randn(3, OBS_DIM)
-    batched = policy.plan(observations, deterministic=True)
-    for i in range(3):
-        single = policy.plan(observations[i : i + 1], deterministic=True)
-        assert torch.equal(single.codes[0], batched.codes[i])
-        torch.testing.assert_close(single.trajectory[0], batched.trajectory[i], atol=1e-5, rtol=1e-5)
+    assert_batched_plans_match_single(critic_policy(planner="critic", n_samples=64), torch.randn(3, OBS_DIM))
 
 
 def test_critic_planning_settings_survive_save_and_load(tiny_dataset_id: str, tmp_path: Path) -> None:

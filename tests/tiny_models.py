@@ -76,3 +76,12 @@ def random_tap_policy(obs_dim: int, act_dim: int, policy_kwargs: dict[str, Any],
         policy.vqvae.head.weight.mul_(20)
         policy.prior.head.weight.mul_(30)
     return policy.eval()
+
+
+def assert_batched_plans_match_single(policy: TAPPolicy, observations: torch.Tensor) -> None:
+    """Planning a batch of observations gives every observation the plan it gets alone (codes and steps)."""
+    batched = policy.plan(observations, deterministic=True)
+    for i in range(len(observations)):
+        single = policy.plan(observations[i : i + 1], deterministic=True)
+        assert torch.equal(single.codes[0], batched.codes[i])
+        torch.testing.assert_close(single.trajectory[0], batched.trajectory[i], atol=1e-5, rtol=1e-5)
