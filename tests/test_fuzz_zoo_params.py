@@ -234,6 +234,8 @@ KEYS = {
         "critic_updates",
         "critic_batch_size",
         "critic_learning_rate",
+        "prior_advantage_temperature",
+        "prior_advantage_max_weight",
         "bootstrap",
         "horizon",
         "beam_width",

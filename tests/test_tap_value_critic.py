@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
+from stable_baselines3.common.callbacks import BaseCallback
 from tiny_models import assert_batched_plans_match_single, random_tap_policy
 
 from sb3_tap.common.expectile import expectile_loss, twin_q_loss
@@ -20,6 +21,18 @@ from sb3_tap.tap import TAP, TAPPolicy
 OBS_DIM, ACT_DIM = 4, 2
 TAP_POLICY_KWARGS = dict(n_layer=1, n_head=2, n_embd=32, code_dim=16, n_codes=16, dropout=0.0)
 TINY_POLICY = {**TAP_POLICY_KWARGS, "sequence_length": 12}
+
+
+class RecordRates(BaseCallback):
+    """The learning rate of every update (``train/learning_rate`` as logged), in update order."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.rates: list[float] = []
+
+    def _on_step(self) -> bool:
+        self.rates.append(float(self.model.logger.name_to_value["train/learning_rate"]))
+        return True
 
 
 def critic_policy(value_critic: bool = True, **planner_kwargs: Any) -> TAPPolicy:
@@ -301,6 +314,115 @@ def test_add_value_critic_keeps_decoded_plans_and_saves_the_critic(tiny_dataset_
         loaded.add_value_critic()
 
 
+# -- advantage-weighted prior training --------------------------------------------------------------------------------
+
+
+def test_prior_loss_weights_average_the_sequences_cross_entropies() -> None:
+    policy = critic_policy()
+    observations, codes = torch.randn(3, OBS_DIM), torch.randint(0, 16, (3, 4))
+    with torch.no_grad():
+        plain = policy.prior.loss(observations, codes)
+        torch.testing.assert_close(policy.prior.loss(observations, codes, torch.full((3,), 7.0)), plain)
+        alone = [policy.prior.loss(observations[i : i + 1], codes[i : i + 1]) for i in range(3)]
+        weighted = policy.prior.loss(observations, codes, torch.tensor([3.0, 1.0, 0.0]))
+    torch.testing.assert_close(weighted, (3 * alone[0] + alone[1]) / 4)
+
+
+def test_prior_weights_are_the_clipped_exponential_of_each_windows_n_step_advantage(tiny_dataset_id: str) -> None:
+    model = tiny_tap(
+        tiny_dataset_id, value_critic=True, discount=0.9, prior_advantage_temperature=2.0, prior_advantage_max_weight=2.0
+    )
+    model.train_value_critic(30)  # a critic whose values differ between states
+    critic, codes = model.policy.critic, model._encode_dataset()
+    assert critic is not None
+    weights = codes.arrays["loss_weights"].cpu().numpy()
+    episodes = load_episodes(tiny_dataset_id)
+    windows = TrajectoryWindows(episodes, 12, 3, 0.9, -100.0)
+    stats, scale = model.policy.normalization(), float(critic.value_scale)
+    rows = episodes.observation_rows()
+
+    def value(observation: np.ndarray) -> float:
+        with torch.no_grad():
+            return float(critic.value(torch.as_tensor(stats.normalize_observation(observation[None]))))
+
+    ends = episodes.episode_starts[1:] - 1
+    truncated_ends = [int(end) for end in ends if not episodes.terminations[end]]
+    assert truncated_ends  # windows that end where a truncated episode ends bootstrap from its final state
+    checked = (0, 5, len(windows) - 1, *np.flatnonzero(episodes.terminations)[:2], *truncated_ends[:2])
+    for i in (*checked, *(end - 3 for end in truncated_ends[:2])):
+        end = episodes.episode_starts[np.searchsorted(episodes.episode_starts, i, side="right")]
+        steps = min(12, end - i)
+        after = 0.0 if episodes.terminations[i + steps - 1] else value(episodes.observations[rows[i + steps - 1] + 1])
+        segment = sum(0.9**j * windows.rewards[i + j] for j in range(steps)) + 0.9**steps * after
+        advantage = (segment - value(episodes.observations[rows[i]])) / scale
+        assert weights[i] == pytest.approx(min(math.exp(2.0 * advantage), 2.0), rel=1e-3)
+    assert weights.max() == pytest.approx(2.0) and weights.min() < 1.0  # the clip binds, and some windows weigh less
+
+
+def test_prior_trains_on_weighted_windows_and_the_setting_survives_save_and_load(tiny_dataset_id: str, tmp_path: Path) -> None:
+    model = tiny_tap(tiny_dataset_id, value_critic=True, prior_start=5, prior_advantage_temperature=1.0)
+    model.learn(10, log_interval=0)
+    assert model._code_sampler is not None and "loss_weights" in model._code_sampler.arrays
+    batch = model._code_sampler.sample(32, torch.Generator().manual_seed(0))
+    prior, weights = model.policy.prior, batch["loss_weights"]
+    with torch.no_grad():
+        weighted = prior.loss(batch["observations"], batch["codes"], weights)
+        plain = prior.loss(batch["observations"], batch["codes"])
+    metrics = model._prior_step(batch)  # the step's loss is the weighted one
+    assert float(metrics["train/prior_loss"]) == pytest.approx(float(weighted), rel=1e-5)
+    assert float(weighted) != pytest.approx(float(plain), rel=1e-3)
+    ess = float(weights.sum() ** 2 / (len(weights) * weights.square().sum()))
+    assert float(metrics["train/prior_weight_ess"]) == pytest.approx(ess) and ess < 1.0
+    model.save(tmp_path / "tap.zip")
+    loaded = TAP.load(tmp_path / "tap.zip")
+    assert loaded.prior_advantage_temperature == 1.0 and loaded.prior_advantage_max_weight == 100.0
+    # the paper's maximum likelihood (the default) takes no weights
+    plain = tiny_tap(tiny_dataset_id, value_critic=True, prior_start=5)
+    plain.learn(6, log_interval=0)
+    assert plain._code_sampler is not None and "loss_weights" not in plain._code_sampler.arrays
+
+
+def test_reset_prior_retrains_only_the_prior_stage_on_the_same_vqvae(tiny_dataset_id: str) -> None:
+    model = tiny_tap(tiny_dataset_id, value_critic=True, prior_start=5, learning_rate_schedule="cosine", warmup=2)
+    with pytest.raises(ValueError, match="reset_prior retrains the prior stage: expected a model trained up to"):
+        model.reset_prior()  # nothing trained yet
+    first = RecordRates()
+    model.learn(10, log_interval=0, callback=first)
+    vqvae = {name: p.clone() for name, p in model.policy.vqvae.state_dict().items()}
+    trained = [p.clone() for p in model.policy.prior.parameters()]
+    model.reset_prior()
+    assert model.num_timesteps == 5 and model._code_sampler is None
+    fresh = [p.clone() for p in model.policy.prior.parameters()]
+    assert not all(torch.equal(a, b) for a, b in zip(trained, fresh, strict=True))
+    assert {id(p) for group in model.policy.prior_optimizer.param_groups for p in group["params"]} == {
+        id(p) for p in model.policy.prior.parameters()
+    }
+    with pytest.raises(ValueError, match="prior_advantage_temperature must be a finite number >= 0, got -1"):
+        model.reset_prior(prior_advantage_temperature=-1)
+    model.reset_prior(prior_advantage_temperature=1.0)  # e.g. the same stage again, advantage-weighted
+    again = RecordRates()
+    model.learn(5, log_interval=0, reset_num_timesteps=False, callback=again)
+    assert again.rates == pytest.approx(first.rates[5:])  # the prior stage's own warm-up and cosine, once more
+    assert model.num_timesteps == 10 and model._code_sampler is not None and "loss_weights" in model._code_sampler.arrays
+    assert not all(torch.equal(a, b) for a, b in zip(fresh, model.policy.prior.parameters(), strict=True))
+    for name, p in model.policy.vqvae.state_dict().items():
+        torch.testing.assert_close(p, vqvae[name], rtol=0, atol=0, msg=name)
+
+
+def test_prior_weighting_without_a_critic_is_refused(tiny_dataset_id: str, tmp_path: Path) -> None:
+    model = tiny_tap(tiny_dataset_id, prior_start=5)
+    model.learn(6, log_interval=0)
+    with pytest.raises(
+        ValueError, match=r"prior_advantage_temperature=2.0 weights the prior's windows .* expected value_critic=True"
+    ):
+        model.reset_prior(prior_advantage_temperature=2.0)
+    assert model.num_timesteps == 6 and model.prior_advantage_temperature == 0.0  # nothing changed
+    model.save(tmp_path / "tap.zip")
+    loaded = TAP.load(tmp_path / "tap.zip", dataset=tiny_dataset_id, prior_advantage_temperature=2.0)
+    with pytest.raises(ValueError, match="expected a model with a value critic, got none"):
+        loaded.learn(2, log_interval=0, reset_num_timesteps=False)
+
+
 # -- errors --------------------------------------------------------------------------------------------------------------
 
 
@@ -338,6 +460,23 @@ def test_add_value_critic_keeps_decoded_plans_and_saves_the_critic(tiny_dataset_
         (dict(value_critic=True, critic_updates=0), "critic_updates must be an integer >= 1, got 0"),
         (dict(value_critic=True, critic_batch_size=2.5), "critic_batch_size must be an integer >= 1, got 2.5"),
         (dict(value_critic=True, critic_learning_rate=0), "critic_learning_rate must be a finite number > 0, got 0"),
+        (
+            dict(prior_advantage_temperature=3.0),
+            "prior_advantage_temperature=3.0 weights the prior's windows by the value critic's advantage: expected "
+            "value_critic=True with it, got value_critic=False",
+        ),
+        (
+            dict(value_critic=True, prior_advantage_temperature=-1.0),
+            "prior_advantage_temperature must be a finite number >= 0, got -1.0",
+        ),
+        (
+            dict(value_critic=True, prior_advantage_temperature=float("inf")),
+            "prior_advantage_temperature must be a finite number >= 0, got inf",
+        ),
+        (
+            dict(value_critic=True, prior_advantage_max_weight=0.5),
+            "prior_advantage_max_weight must be a finite number >= 1, got 0.5",
+        ),
         (
             dict(value_critic=True, policy_kwargs={**TAP_POLICY_KWARGS, "critic_net_arch": [16, 0]}),
             r"critic_net_arch must be a list of positive layer sizes, got \[16, 0\]",

@@ -24,7 +24,7 @@ from stable_baselines3.common.type_aliases import Schedule
 from stable_baselines3.common.utils import polyak_update
 from torch import nn
 
-from sb3_tap.common.expectile import expectile_loss, td_target, twin_q_loss
+from sb3_tap.common.expectile import advantage_weights, expectile_loss, td_target, twin_q_loss
 from sb3_tap.common.mlp import (
     DeterministicActor,
     GaussianActor,
@@ -205,7 +205,7 @@ class IQL(TransitionOfflineAlgorithm):
         :param actions: dataset actions (in [-1, 1])
         :param advantage: ``Q_target(s, a) - V(s)`` with the updated value
         """
-        weights = torch.exp(self.temperature * advantage).clamp(max=self.max_weight)
+        weights = advantage_weights(advantage, self.temperature, self.max_weight)
         with self.autocast():
             log_prob = self.policy.actor_log_prob(obs, actions).float()
             actor_loss = -(weights * log_prob).mean()

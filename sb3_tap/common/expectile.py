@@ -33,6 +33,17 @@ def td_target(rewards: torch.Tensor, terminations: torch.Tensor, next_value: tor
     return rewards + gamma * (1.0 - terminations) * next_value
 
 
+def advantage_weights(advantage: torch.Tensor, temperature: float, max_weight: float) -> torch.Tensor:
+    """Advantage-weighted regression's weights ``min(exp(temperature * advantage), max_weight)`` (IQL's policy
+    extraction; the clip keeps a few large advantages from dominating a minibatch).
+
+    :param advantage: advantages, any shape
+    :param temperature: inverse temperature beta (0: every weight 1)
+    :param max_weight: the largest weight
+    """
+    return torch.exp(temperature * advantage).clamp(max=max_weight)
+
+
 def twin_q_loss(q_values: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     """Every critic's mean squared error to ``target``, summed over the critics.
 

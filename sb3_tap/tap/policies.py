@@ -148,14 +148,12 @@ class TAPPolicy(PlanningPolicy):
             ema_decay=ema_decay,
             restart_dead_codes=restart_dead_codes,
         )
-        prior_config = TransformerConfig(prior_n_layer or n_layer, n_head, prior_n_embd or n_embd, sequence_length, dropout)
-        self.prior = LatentPrior(self.obs_dim, n_codes, sequence_length // latent_step, prior_config)
+        self._build_prior(lr_schedule(1))
         token_dim = self.vqvae.token_dim
         # mean/std of every token column; the flag column stays (0, 1) so decoded probabilities pass through
         self.register_buffer("token_mean", torch.zeros(token_dim))
         self.register_buffer("token_std", torch.ones(token_dim))
         self.optimizer = configure_adamw(self.vqvae, lr_schedule(1), weight_decay, betas)
-        self.prior_optimizer = configure_adamw(self.prior, lr_schedule(1), weight_decay, betas)
         if critic_net_arch is not None and (
             not isinstance(critic_net_arch, list | tuple) or not all(is_integer(n) and n >= 1 for n in critic_net_arch)
         ):
@@ -185,6 +183,20 @@ class TAPPolicy(PlanningPolicy):
             critic_learning_rate=self.critic_learning_rate,
         )
         return data
+
+    def _build_prior(self, learning_rate: float) -> None:
+        """Create the prior (freshly initialised) and its AdamW optimizer, with the architecture's sizes."""
+        sizes = self.architecture
+        n_layer, n_embd = sizes["prior_n_layer"] or sizes["n_layer"], sizes["prior_n_embd"] or sizes["n_embd"]
+        config = TransformerConfig(n_layer, sizes["n_head"], n_embd, sizes["sequence_length"], sizes["dropout"])
+        n_codes = sizes["sequence_length"] // sizes["latent_step"]
+        self.prior = LatentPrior(self.obs_dim, sizes["n_codes"], n_codes, config).to(self.device)
+        self.prior_optimizer = configure_adamw(self.prior, learning_rate, sizes["weight_decay"], sizes["betas"])
+
+    def reset_prior(self) -> None:
+        """Replace the prior and its optimizer by freshly initialised ones (see :meth:`TAP.reset_prior`)."""
+        self._build_prior(self.prior_optimizer.param_groups[0]["lr"])
+        self._bf16_modules = None  # the planner's bfloat16 copy was the old prior's
 
     def build_critic(self, net_arch: list[int]) -> ExpectileCritic:
         """Create the value critic and its two Adam optimizers (``value_critic`` from now on; saved with the policy).

@@ -8,7 +8,10 @@ Training has the paper's two stages, counted in gradient updates by ``learn``:
 With ``value_critic=True`` an expectile value critic (IQL's V and twin Q, :mod:`sb3_tap.common.expectile`) also trains on
 the dataset's transitions through both stages (``critic_updates`` per update, its own networks and optimizers, the
 rewards the windows hold); the planner uses it under ``bootstrap="critic"``, ``planner="critic"`` and
-``first_action_advantage`` (:class:`~sb3_tap.tap.planning.PlannerConfig`).
+``first_action_advantage`` (:class:`~sb3_tap.tap.planning.PlannerConfig`), and ``prior_advantage_temperature > 0``
+weighs each window in the prior's loss by the critic's advantage of its segment (advantage-weighted regression over
+code sequences; the paper's prior is the plain maximum likelihood). :meth:`TAP.reset_prior` retrains the prior stage
+alone on a trained model's VQ-VAE.
 
 ``predict`` plans in the latent space (beam search by default) and executes the first action of the best plan
 (or the next ``replan_every`` actions of it, carried between calls in SB3's ``state``: see :meth:`TAPPolicy.predict`).
@@ -27,14 +30,14 @@ import torch.nn.functional as F
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.common.utils import polyak_update, update_learning_rate
 
-from sb3_tap.common.expectile import expectile_loss, td_target, twin_q_loss
+from sb3_tap.common.expectile import advantage_weights, expectile_loss, td_target, twin_q_loss
 from sb3_tap.common.offline_algorithm import DatasetLike, OfflineAlgorithm
 from sb3_tap.common.policies import OfflinePolicy, PlanningState
 from sb3_tap.common.sampling import ArraySampler
 from sb3_tap.common.schedules import LR_SCHEDULES, check_warmup, stage_learning_rate, warmup_updates
 from sb3_tap.common.settings import check_choice, is_integer, is_number
 from sb3_tap.common.updates import gradient_step
-from sb3_tap.data import EpisodeData, TrajectoryWindows, Transitions
+from sb3_tap.data import EpisodeData, TrajectoryWindows, Transitions, WindowSegments
 from sb3_tap.data.windows import REWARD_STATS, TERMINAL_REWARDS
 from sb3_tap.tap.planning import PlannerConfig
 from sb3_tap.tap.policies import TAPPolicy
@@ -87,6 +90,8 @@ def _check_critic_options(
     critic_updates: int,
     critic_batch_size: int,
     critic_learning_rate: float,
+    prior_advantage_temperature: float,
+    prior_advantage_max_weight: float,
     planning: PlannerConfig,
 ) -> None:
     if not isinstance(value_critic, bool | np.bool_):
@@ -98,6 +103,17 @@ def _check_critic_options(
             raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
     if not is_number(critic_learning_rate) or not math.isfinite(critic_learning_rate) or critic_learning_rate <= 0:
         raise ValueError(f"critic_learning_rate must be a finite number > 0, got {critic_learning_rate!r}")
+    for name, value, low in (
+        ("prior_advantage_temperature", prior_advantage_temperature, "0"),
+        ("prior_advantage_max_weight", prior_advantage_max_weight, "1"),
+    ):
+        if not is_number(value) or not math.isfinite(value) or value < float(low):
+            raise ValueError(f"{name} must be a finite number >= {low}, got {value!r}")
+    if prior_advantage_temperature > 0 and not value_critic:
+        raise ValueError(
+            f"prior_advantage_temperature={prior_advantage_temperature} weights the prior's windows by the value "
+            "critic's advantage: expected value_critic=True with it, got value_critic=False"
+        )
     uses = planning.critic_settings()
     if uses and not value_critic:
         raise ValueError(f"{uses[0]} plans with the value critic: expected value_critic=True with it, got value_critic=False")
@@ -154,6 +170,16 @@ class TAP(OfflineAlgorithm):
     :param critic_updates: critic updates per update of ``learn`` (each on its own minibatch)
     :param critic_batch_size: transitions per critic minibatch
     :param critic_learning_rate: Adam learning rate of the critic (constant)
+    :param prior_advantage_temperature: inverse temperature beta of advantage-weighted prior training (0: every window
+        weighs the same, the paper's maximum likelihood; > 0 needs ``value_critic``): each window's cross-entropy is
+        weighted by ``min(exp(beta A), prior_advantage_max_weight)`` (IQL's policy-extraction weights, normalised over
+        the minibatch), with A the n-step advantage of the window's real steps under the critic, in units of the
+        critic's value scale: their discounted rewards plus the discounted V after them, minus V of the first state.
+        The weights are taken with the critic as it is when the prior stage starts (the codes are taken then, too), so
+        the prior's candidates lean towards the segments that did better than the behaviour's expectile there; a learn
+        resumed from a file saved within the prior stage takes them again, with the critic it has then (the codes and
+        weights are not saved), so it does not continue exactly as the uninterrupted run
+    :param prior_advantage_max_weight: the largest weight of a window under ``prior_advantage_temperature``
     :param horizon: planning horizon H in steps (a multiple of L)
     :param beam_width: beam width B
     :param expansion: expansion factor E
@@ -232,6 +258,8 @@ class TAP(OfflineAlgorithm):
         critic_updates: int = 2,
         critic_batch_size: int = 256,
         critic_learning_rate: float = 3e-4,
+        prior_advantage_temperature: float = 0.0,
+        prior_advantage_max_weight: float = 100.0,
         horizon: int = 15,
         beam_width: int = 64,
         expansion: int = 4,
@@ -285,11 +313,20 @@ class TAP(OfflineAlgorithm):
             first_action_advantage=first_action_advantage,
         )
         _check_critic_options(
-            value_critic, critic_expectile, critic_updates, critic_batch_size, critic_learning_rate, planning
+            value_critic,
+            critic_expectile,
+            critic_updates,
+            critic_batch_size,
+            critic_learning_rate,
+            prior_advantage_temperature,
+            prior_advantage_max_weight,
+            planning,
         )
         self.value_critic, self.critic_expectile = bool(value_critic), critic_expectile
         self.critic_updates, self.critic_batch_size = int(critic_updates), int(critic_batch_size)
         self.critic_learning_rate = critic_learning_rate
+        self.prior_advantage_temperature = prior_advantage_temperature
+        self.prior_advantage_max_weight = prior_advantage_max_weight
         # handed to the policy when it is built (OfflineAlgorithm._restore_planning_state): it holds them from then on
         self._planning_state = PlanningState(planning, {"replan_every": replan_every, "planning_seed": planning_seed})
         self.prior_start_update: int | None = None
@@ -298,6 +335,7 @@ class TAP(OfflineAlgorithm):
         self.schedule_end_update: int | None = None
         self._code_sampler: ArraySampler | None = None
         self._critic_sampler: ArraySampler | None = None
+        self._segments: WindowSegments | None = None  # the windows as episode segments, for the prior's weights
         super().__init__(policy, dataset, env, learning_rate=learning_rate, batch_size=batch_size, **kwargs)
 
     # -- model and data -----------------------------------------------------------------------------------------------
@@ -367,6 +405,7 @@ class TAP(OfflineAlgorithm):
             self.policy.set_normalization(windows.stats)
         if self.value_critic:
             self._critic_sampler = self._make_critic_sampler(episodes, windows)
+            self._segments = windows.segments()
         arrays = {"tokens": windows.tokens, "mask": windows.mask}
         if not self.flag_truncations:  # all ones otherwise: the default keeps today's unmasked flag loss
             arrays["flag_mask"] = windows.flag_mask
@@ -402,10 +441,10 @@ class TAP(OfflineAlgorithm):
     def set_dataset(self, dataset: DatasetLike) -> None:
         super().set_dataset(dataset)
         self._code_sampler = None  # the prior's codes were those of the old dataset's windows
-        self._critic_sampler = None
+        self._critic_sampler = self._segments = None
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_code_sampler", "_critic_sampler"]
+        return [*super()._excluded_save_params(), "_code_sampler", "_critic_sampler", "_segments"]
 
     # -- training -----------------------------------------------------------------------------------------------------
 
@@ -459,8 +498,41 @@ class TAP(OfflineAlgorithm):
                 codes.append(self.policy.vqvae.quantizer.nearest(self.policy.vqvae.encode(tokens[rows])))
         observations = tokens[sampler.starts, : self.policy.obs_dim]
         arrays = {"observations": observations.cpu().numpy(), "codes": torch.cat(codes).cpu().numpy()}
+        if self.prior_advantage_temperature > 0:
+            arrays["loss_weights"] = self._prior_loss_weights(chunk)
         # one entry per window, in the windows' order: the same termination_oversampling weights apply
         return ArraySampler(arrays, self.device, weights=sampler.weights)
+
+    @torch.no_grad()
+    def _prior_loss_weights(self, chunk: int) -> np.ndarray:
+        """Every window's weight in the prior's loss (``prior_advantage_temperature``): the clipped exponential of its
+        segment's n-step advantage under the critic, in the critic's value units (its networks' outputs)."""
+        critic = self.policy.critic
+        if critic is None:
+            raise ValueError(
+                f"prior_advantage_temperature={self.prior_advantage_temperature} weights the prior's windows by the "
+                "value critic's advantage: expected a model with a value critic, got none (value_critic=True, or "
+                "add_value_critic())"
+            )
+        if self._critic_sampler is None or self._segments is None:
+            self._sampler = None  # rebuilt with the critic's transitions and the windows' segments
+            self._training_sampler()
+        transitions, segments = self._critic_sampler, self._segments
+        assert transitions is not None and segments is not None
+        last = torch.as_tensor(segments.last, device=self.device)
+        first_values, after_values = [], []
+        for begin in range(0, len(last), chunk):
+            rows = last[begin : begin + chunk]
+            first_values.append(critic.v(transitions.arrays["observations"][begin : begin + chunk]).float().cpu())
+            alive = 1.0 - transitions.arrays["terminations"][rows]
+            after_values.append((alive * critic.v(transitions.arrays["next_observations"][rows]).float()).cpu())
+        first, after = torch.cat(first_values).double().numpy(), torch.cat(after_values).double().numpy()
+        scale = float(critic.value_scale)
+        advantage = segments.returns / scale + self.discount ** segments.steps.astype(np.float64) * after - first
+        weights = advantage_weights(
+            torch.as_tensor(advantage), self.prior_advantage_temperature, self.prior_advantage_max_weight
+        )
+        return weights.float().numpy()
 
     def train_step(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor | float]:
         metrics = self._prior_step(batch) if "codes" in batch else self._vqvae_step(batch)
@@ -531,12 +603,50 @@ class TAP(OfflineAlgorithm):
 
     def _prior_step(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor | float]:
         with self.autocast():
-            loss = self.policy.prior.loss(batch["observations"], batch["codes"])
+            loss = self.policy.prior.loss(batch["observations"], batch["codes"], batch.get("loss_weights"))
         grad_norm = self._optimize(loss, self.policy.prior_optimizer, self.policy.prior)
-        return {
+        metrics: dict[str, torch.Tensor | float] = {
             "train/prior_loss": loss.detach(),
             "train/prior_grad_norm": grad_norm.detach(),
         }
+        if "loss_weights" in batch:  # the minibatch's effective sample size, as a fraction of its windows
+            weights = batch["loss_weights"]
+            metrics["train/prior_weight_ess"] = (weights.sum().square() / (len(weights) * weights.square().sum())).detach()
+        return metrics
+
+    def reset_prior(
+        self, prior_advantage_temperature: float | None = None, prior_advantage_max_weight: float | None = None
+    ) -> None:
+        """Give a model trained past its prior stage's start a freshly initialised prior (and prior optimizer), and
+        rewind ``num_timesteps`` to that start: ``learn(n - prior_start_update, reset_num_timesteps=False)`` then trains
+        the prior stage again on the same VQ-VAE, with the stage's own learning-rate schedule (a training A/B of the
+        prior alone). The value critic keeps its weights and trains on during that learn (so it has had more updates
+        than in the original run); the codes are taken again from the frozen encoder.
+
+        :param prior_advantage_temperature: the retrained prior's (None: the model's); checked like TAP's argument
+        :param prior_advantage_max_weight: the retrained prior's largest window weight (None: the model's)
+        """
+        start = self.prior_start_update
+        if start is None or self.num_timesteps < start:
+            raise ValueError(
+                "reset_prior retrains the prior stage: expected a model trained up to its prior stage's start (update "
+                f"{start}), got num_timesteps={self.num_timesteps}"
+            )
+        temperature = self.prior_advantage_temperature if prior_advantage_temperature is None else prior_advantage_temperature
+        max_weight = self.prior_advantage_max_weight if prior_advantage_max_weight is None else prior_advantage_max_weight
+        _check_critic_options(
+            self.value_critic,
+            self.critic_expectile,
+            self.critic_updates,
+            self.critic_batch_size,
+            self.critic_learning_rate,
+            temperature,
+            max_weight,
+            self.policy.planning,
+        )
+        self.prior_advantage_temperature, self.prior_advantage_max_weight = temperature, max_weight
+        self.policy.reset_prior()
+        self.num_timesteps, self._code_sampler = start, None
 
     def add_value_critic(self, net_arch: list[int] | None = None) -> None:
         """Give a model trained without one a fresh value critic (``value_critic=True`` from now on; saved with the
