@@ -68,6 +68,12 @@ def table(arm: list[str], base: list[str], setting: str) -> str:
             f"| {dataset} | {'; '.join(cell['seeds'])} | {format_mean_se(cell['arm'])} | {format_mean_se(cell['base'])} "
             f"| {format_mean_se(cell['diff'])} ({len(cell['diff'])}) |"
         )
+    if len(by_dataset) > 1:  # every pair of every dataset, each pair weighing the same
+        pooled = {name: [x for cell in by_dataset.values() for x in cell[name]] for name in ("arm", "base", "diff")}
+        lines.append(
+            f"| all datasets | | {format_mean_se(pooled['arm'])} | {format_mean_se(pooled['base'])} "
+            f"| {format_mean_se(pooled['diff'])} ({len(pooled['diff'])}) |"
+        )
     lines += ["", "Normalised score (D4RL x100), mean ± s.e. over episodes; pairs: same dataset, training seed and env seed."]
     return "\n".join(lines) + "\n"
 

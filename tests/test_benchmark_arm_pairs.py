@@ -40,3 +40,19 @@ def test_a_study_without_reports_is_an_error_naming_what_was_expected(arm_pairs:
     write_report(tmp_path, "base", 0, 0, [5.0, 10.0])
     with pytest.raises(SystemExit, match=r"expected reports of setting 'default' under .*typo.*got none"):
         arm_pairs.table(["typo"], ["base"], "default")
+
+
+def test_several_datasets_get_a_row_of_all_their_pairs(arm_pairs: ModuleType, tmp_path: Path) -> None:
+    write_report(tmp_path, "arm", 0, 0, [10.0, 20.0])
+    write_report(tmp_path, "base", 0, 0, [5.0, 10.0])
+    assert "| all datasets" not in arm_pairs.table(["arm"], ["base"], "default")  # one dataset: its row is all
+    other = tmp_path / "arm" / "reports" / "sb3tap-hopper-medium-v0_seed0"
+    other.mkdir(parents=True)
+    report = {"datasets": ["sb3tap/hopper/medium-v0"], "seed": 0, "env_seeds": [0, 1]}
+    (other / "default.json").write_text(json.dumps({**report, "normalized_scores": [1.0, 1.0]}))
+    (tmp_path / "base" / "reports" / "sb3tap-hopper-medium-v0_seed0").mkdir(parents=True)
+    (tmp_path / "base" / "reports" / "sb3tap-hopper-medium-v0_seed0" / "default.json").write_text(
+        json.dumps({**report, "normalized_scores": [3.0, 3.0]})
+    )
+    (row,) = [line for line in arm_pairs.table(["arm"], ["base"], "default").splitlines() if line.startswith("| all")]
+    assert row.endswith("| 2.8 ± 2.9 (4) |")  # differences 5, 10, -2, -2
