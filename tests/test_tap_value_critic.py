@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
-from stable_baselines3.common.callbacks import BaseCallback
+from test_tap_training_options import RecordRates
 from tiny_models import assert_batched_plans_match_single, random_tap_policy
 
 from sb3_tap.common.expectile import expectile_loss, twin_q_loss
@@ -21,18 +21,6 @@ from sb3_tap.tap import TAP, TAPPolicy
 OBS_DIM, ACT_DIM = 4, 2
 TAP_POLICY_KWARGS = dict(n_layer=1, n_head=2, n_embd=32, code_dim=16, n_codes=16, dropout=0.0)
 TINY_POLICY = {**TAP_POLICY_KWARGS, "sequence_length": 12}
-
-
-class RecordRates(BaseCallback):
-    """The learning rate of every update (``train/learning_rate`` as logged), in update order."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.rates: list[float] = []
-
-    def _on_step(self) -> bool:
-        self.rates.append(float(self.model.logger.name_to_value["train/learning_rate"]))
-        return True
 
 
 def critic_policy(value_critic: bool = True, **planner_kwargs: Any) -> TAPPolicy:
