@@ -11,6 +11,11 @@ final evaluation's normalised score and its s.e. over episodes) and writes ``res
 2. leave one environment out: for each of hopper / halfcheetah / ant, the arm with the best mean score over the other
    two environments' medium datasets (arms missing one of them are not candidates), its score on the left-out one,
    and the best arm there (what choosing on the left-out data itself would have picked), with the regret between them.
+
+Runs that other tables trained with an arm's exact settings count as further seeds of it (:data:`REUSED`): each is
+checked against what the arm's sweep file resolves to (any differing setting leaves it out, with the reason printed),
+and labelled by its source, since those tables were trained on a CPU with native bfloat16 and this study's own runs on
+a float32 one.
 """
 
 from __future__ import annotations
@@ -26,28 +31,69 @@ ROOT = Path(__file__).resolve().parent
 REPO = ROOT.parents[1]
 ENVIRONMENTS = {"hopper": "Hopper", "halfcheetah": "HalfCheetah", "ant": "Ant"}
 ARMS = ("cpu", "cpu_v1", "seq24", "dropout", "constant_lr", "u5000")
+# arm -> (label prefix, log folder of a sweep that trained the arm's settings): b = bf16 CPU (mixed precision on).
+REUSED: dict[str, tuple[tuple[str, str], ...]] = {
+    "cpu": (("b", "benchmarks/results/sweeps/cpu_hopper_halfcheetah_ant"),),  # the 9-dataset table's TAP runs
+    "cpu_v1": (
+        ("b", "benchmarks/results/sweeps/cpu_hopper_halfcheetah"),  # the first cpu table's TAP runs (seeds 0, 1)
+        ("b", "studies/tap_score/results/tap_ablations/training/base"),  # the score study's base arm (seed 2)
+    ),
+    # the score study's one-change arms on hopper medium (studies/tap_score/sweeps/tap_training_ab/cpu_hm_*.yml)
+    **{arm: (("b", f"studies/tap_score/results/tap_ablations/training/cpu_hm_{arm}"),) for arm in ARMS[2:]},
+}
 
 
 def dataset_env(dataset: str) -> str:
     return dataset.split("/")[1]
 
 
-def arm_runs(arm: str) -> dict[str, dict[int, dict[str, float]]]:
-    """dataset id -> seed -> {score, se} of the arm's finished runs."""
-    sweep = yaml.safe_load((ROOT / "sweeps" / f"{arm}.yml").read_text())
+def final_score(path: Path) -> dict[str, float] | None:
+    """{score, se} of a run's final evaluation (None before it finished)."""
+    final = json.loads(path.read_text()).get("final") or {}
+    if final.get("normalized_score") is None:
+        return None
+    return {"score": float(final["normalized_score"]), "se": float(final.get("normalized_score_se") or 0.0)}
+
+
+def reused_runs(arm: str, sweep_file: Path) -> dict[str, dict[str, dict[str, float]]]:
+    """dataset id -> label -> {score, se} of the runs :data:`REUSED` lends the arm, each checked to have its settings."""
+    from sb3_tap.zoo.settings_diff import setting_differences
+    from sb3_tap.zoo.sweep import load_sweep, resolve_run
+
+    sweep = load_sweep(sweep_file)
+    runs: dict[str, dict[str, dict[str, float]]] = {}
+    for prefix, folder in REUSED.get(arm, ()):
+        for run in {(tuple(r.dataset.ids), r.algo): r for r in sweep.runs}.values():
+            dataset = "+".join(run.dataset.ids)
+            slug = run.run_dir.name.rsplit("_seed", 1)[0]
+            current = resolve_run(run, str(REPO / "zoo_configs"))[0]
+            for path in sorted((REPO / folder / run.algo).glob(f"{slug}_seed*/result.json")):
+                score = final_score(path)
+                if score is None:
+                    continue
+                saved = yaml.safe_load((path.parent / "config.yml").read_text())
+                differences = setting_differences(saved, current, run.algo)
+                if differences:
+                    print(f"[loeo] {arm}: {path.parent.relative_to(REPO)} left out (differs in {', '.join(differences)})")
+                    continue
+                runs.setdefault(dataset, {})[prefix + path.parent.name.rsplit("_seed", 1)[1]] = score
+    return runs
+
+
+def arm_runs(arm: str) -> dict[str, dict[str, dict[str, float]]]:
+    """dataset id -> seed label -> {score, se} of the arm's finished runs: its own (label: the seed) and reused ones."""
+    sweep_file = ROOT / "sweeps" / f"{arm}.yml"
+    sweep = yaml.safe_load(sweep_file.read_text())
     folder = REPO / sweep["log_folder"] / "tap"
-    runs: dict[str, dict[int, dict[str, float]]] = {}
+    runs: dict[str, dict[str, dict[str, float]]] = {}
     for dataset in sweep["datasets"]:
         slug = dataset.replace("/", "-")
         for path in sorted(folder.glob(f"{slug}_seed*/result.json")):
-            final = json.loads(path.read_text()).get("final") or {}
-            if final.get("normalized_score") is None:
-                continue
-            seed = int(path.parent.name.rsplit("_seed", 1)[1])
-            runs.setdefault(dataset, {})[seed] = {
-                "score": float(final["normalized_score"]),
-                "se": float(final.get("normalized_score_se") or 0.0),
-            }
+            score = final_score(path)
+            if score is not None:
+                runs.setdefault(dataset, {})[path.parent.name.rsplit("_seed", 1)[1]] = score
+    for dataset, labelled in reused_runs(arm, sweep_file).items():
+        runs.setdefault(dataset, {}).update(labelled)
     return runs
 
 
@@ -86,7 +132,9 @@ def main() -> None:
         "",
         "Final evaluation of each run (10 episodes, env seeds from seed + 10000). Seeds: each seed's score ± its s.e. "
         "over episodes, and in brackets its margin over the dataset's own score in that s.e.; mean ± s.e. over seeds; "
-        "'not above': seeds not more than 2 of their s.e. above the data (the issue's target: none).",
+        "'not above': seeds not more than 2 of their s.e. above the data (the issue's target: none). A seed labelled "
+        "bN is seed N of a run another table trained with the arm's exact settings on a CPU with native bfloat16 "
+        "(loeo.REUSED); plain N: this study's run, on the float32 AMD EPYC.",
         "",
         "| arm | dataset | data | seeds | mean | not above |",
         "|---|---|---|---|---|---|",
