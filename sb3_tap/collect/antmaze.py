@@ -53,12 +53,12 @@ from stable_baselines3 import SAC
 from sb3_tap.collect.ant_goal import REACH_RADIUS, goal_observation, load_goal_policy
 from sb3_tap.collect.maze import (
     ANT_MAZES,
-    DEFAULT_NAMESPACE,
     DEFAULT_STEPS,
-    REF_EPISODES,
     WAYPOINT_JITTER,
     DataPolicy,
     MazeCollection,
+    MazeOptions,
+    Unpack,
     WaypointRoute,
     generate_maze_dataset,
     maze_spec,
@@ -156,35 +156,26 @@ def generate_antmaze_dataset(
     seed: int = 0,
     dense: bool = False,
     *,
-    namespace: str = DEFAULT_NAMESPACE,
-    noise_std: float = ANT_NOISE_STD,
-    ref_episodes: int = REF_EPISODES,
-    max_episode_steps: int | None = None,
     device: str = "cpu",
-    overwrite: bool = False,
-    progress_bar: bool = False,
-    verbose: int = 0,
+    **options: Unpack[MazeOptions],
 ) -> MazeCollection:
     """
-    Write an AntMaze dataset of the goal-reaching ant steered by waypoints (the protocol is in the module docstring).
+    Write an AntMaze dataset of the goal-reaching ant steered by waypoints (the protocol is in the module docstring):
+    :func:`~sb3_tap.collect.maze.generate_maze_dataset` with the ant's data policy.
 
     :param env_id: ``AntMaze_UMaze-v5``, ``AntMaze_Medium-v5`` or ``AntMaze_Large-v5`` (a ``*Dense-v5`` id implies
         ``dense``)
     :param policy: the goal-reaching policy's file (``sb3-tap collect antmaze-policy``'s ``goal_policy.zip``)
     :param dataset_id: the Minari id (default :func:`~sb3_tap.collect.maze.maze_dataset_id`:
         ``NAMESPACE/antmaze/umaze[-dense]-v0``)
-    :param steps: steps to collect; the last episode is completed, so up to one episode more
-    :param seed: the seed of everything: episode ``i`` is reset with ``seed + i``; the noise and the waypoint jitter
-        come from one generator seeded with ``seed``; the reference episodes use ``seed + 1_000_000 + i``
+    :param steps: steps to collect (the last episode completed)
+    :param seed: the seed of everything (how: :func:`~sb3_tap.collect.maze.generate_maze_dataset`)
     :param dense: the dense reward variant (``exp(-distance)``; the ``*Dense-v5`` env)
-    :param namespace: Minari namespace of the default id
-    :param noise_std: standard deviation of the action noise (Minari: 0.2)
-    :param ref_episodes: episodes of each reference policy (Minari: 100)
-    :param max_episode_steps: another episode length (default: the env's time limit, UMaze 700, Medium and Large 1000)
     :param device: torch device of the policy
-    :param overwrite: replace a dataset with this id
-    :param progress_bar: a tqdm bar of the collected steps
-    :param verbose: 1 prints what was written
+    :param options: keyword only, :func:`~sb3_tap.collect.maze.generate_maze_dataset`'s
+        (:class:`~sb3_tap.collect.maze.MazeOptions`): ``namespace``, ``noise_std`` (default :data:`ANT_NOISE_STD`, 0.2,
+        Minari's), ``ref_episodes``, ``max_episode_steps`` (default the env's time limit, UMaze 700, Medium and Large
+        1000), ``overwrite``, ``progress_bar``, ``verbose``
     :return: the dataset and the figures measured
     :raises ValueError: for a maze that is not an AntMaze one, or a policy that is not a goal-reaching ant's
     :raises FileNotFoundError: for a missing policy file
@@ -196,18 +187,5 @@ def generate_antmaze_dataset(
         )
     model = load_goal_policy(policy, device)
     name = f"the goal-reaching ant policy {Path(policy).name} (sha256 {file_sha256(policy)[:16]})"
-    return generate_maze_dataset(
-        env_id,
-        ant_data_policy(sac_skill(model), name),
-        dataset_id,
-        steps,
-        seed,
-        dense,
-        namespace=namespace,
-        noise_std=noise_std,
-        ref_episodes=ref_episodes,
-        max_episode_steps=max_episode_steps,
-        overwrite=overwrite,
-        progress_bar=progress_bar,
-        verbose=verbose,
-    )
+    options.setdefault("noise_std", ANT_NOISE_STD)
+    return generate_maze_dataset(env_id, ant_data_policy(sac_skill(model), name), dataset_id, steps, seed, dense, **options)

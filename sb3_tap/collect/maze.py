@@ -51,10 +51,11 @@ Total steps: Minari writes 1M per maze; ``--steps`` defaults to 100k here (the l
 from __future__ import annotations
 
 import dataclasses
+import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, Protocol, TypedDict
 
 import gymnasium as gym
 import numpy as np
@@ -64,6 +65,11 @@ from minari import MinariDataset
 from sb3_tap.collect.envs import env_spec_of
 from sb3_tap.collect.rollouts import collect_episodes, mean_return, random_policy_score
 from sb3_tap.collect.writer import write_dataset
+
+if sys.version_info >= (3, 11):
+    from typing import Unpack
+else:  # typing_extensions comes with gymnasium and torch
+    from typing_extensions import Unpack
 
 #: a maze cell as ``(row, column)`` of the maze map
 Cell = tuple[int, int]
@@ -686,6 +692,20 @@ PD_DATA_POLICY = DataPolicy(
 )
 
 
+class MazeOptions(TypedDict, total=False):
+    """The keyword options of :func:`generate_maze_dataset` (documented there, with their defaults), typed once for the
+    per-agent collectors that pass them on (:func:`generate_pointmaze_dataset`,
+    :func:`sb3_tap.collect.antmaze.generate_antmaze_dataset`) instead of each repeating the list."""
+
+    namespace: str
+    noise_std: float
+    ref_episodes: int
+    max_episode_steps: int | None
+    overwrite: bool
+    progress_bar: bool
+    verbose: int
+
+
 def _description(
     env_id: str, spec: EnvSpec, steps: int, seed: int, noise_std: float, ref_episodes: int, policy: DataPolicy
 ) -> str:
@@ -786,14 +806,7 @@ def generate_pointmaze_dataset(
     steps: int = DEFAULT_STEPS,
     seed: int = 0,
     dense: bool = False,
-    *,
-    namespace: str = DEFAULT_NAMESPACE,
-    noise_std: float = NOISE_STD,
-    ref_episodes: int = REF_EPISODES,
-    max_episode_steps: int | None = None,
-    overwrite: bool = False,
-    progress_bar: bool = False,
-    verbose: int = 0,
+    **options: Unpack[MazeOptions],
 ) -> MazeCollection:
     """
     Write a PointMaze dataset of the noisy waypoint controller (the protocol is in the module docstring):
@@ -802,18 +815,12 @@ def generate_pointmaze_dataset(
     :param env_id: ``PointMaze_UMaze-v3``, ``PointMaze_Medium-v3`` or ``PointMaze_Large-v3`` (a ``*Dense-v3`` id
         implies ``dense``)
     :param dataset_id: the Minari id (default :func:`maze_dataset_id`: ``NAMESPACE/pointmaze/umaze[-dense]-v0``)
-    :param steps: steps to collect; the last episode is completed, so up to one episode more
-    :param seed: the seed of everything: episode ``i`` is reset with ``seed + i``; the noise and the waypoint jitter
-        come from one generator seeded with ``seed``; the reference episodes use ``seed + 1_000_000 + i``
+    :param steps: steps to collect (the last episode completed)
+    :param seed: the seed of everything (how: :func:`generate_maze_dataset`)
     :param dense: the dense reward variant (``exp(-distance)``; the ``*Dense-v3`` env)
-    :param namespace: Minari namespace of the default id
-    :param noise_std: standard deviation of the action noise (Minari: 0.5)
-    :param ref_episodes: episodes of each reference policy (Minari: 100)
-    :param max_episode_steps: another episode length (default: the env's time limit, UMaze 300, Medium 600, Large 800);
-        recorded in the dataset's env spec
-    :param overwrite: replace a dataset with this id
-    :param progress_bar: a tqdm bar of the collected steps
-    :param verbose: 1 prints what was written
+    :param options: keyword only, :func:`generate_maze_dataset`'s (:class:`MazeOptions`): ``namespace``,
+        ``noise_std`` (default 0.5, Minari's), ``ref_episodes``, ``max_episode_steps`` (default the env's time limit,
+        UMaze 300, Medium 600, Large 800), ``overwrite``, ``progress_bar``, ``verbose``
     :return: the dataset and the figures measured
     :raises ValueError: for a maze that is not a PointMaze one or a non-positive number of steps, before anything runs
     """
@@ -822,18 +829,4 @@ def generate_pointmaze_dataset(
             f"Expected a PointMaze env, one of {list(MAZES)}, got {env_id!r} (AntMaze: "
             "sb3_tap.collect.antmaze.generate_antmaze_dataset, with a goal-reaching ant policy)"
         )
-    return generate_maze_dataset(
-        env_id,
-        PD_DATA_POLICY,
-        dataset_id,
-        steps,
-        seed,
-        dense,
-        namespace=namespace,
-        noise_std=noise_std,
-        ref_episodes=ref_episodes,
-        max_episode_steps=max_episode_steps,
-        overwrite=overwrite,
-        progress_bar=progress_bar,
-        verbose=verbose,
-    )
+    return generate_maze_dataset(env_id, PD_DATA_POLICY, dataset_id, steps, seed, dense, **options)
