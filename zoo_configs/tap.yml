@@ -170,8 +170,9 @@ profiles:
     # The mazes keep their beam of 2 (AntMaze's K 8192 and both mazes' discount 0.998 and windows of 15 are not
     # overridden here). The budget is cpu's 10000 updates, measured on PointMaze UMaze (`python benchmarks/run_time.py
     # --dataset sb3tap/pointmaze/umaze-v0 --profile cpu`, benchmarks/results/run_time.md; float32 AMD EPYC at load 2.8):
-    # VQ-VAE 1.99 updates/s, prior 9.61, 0.09 s per planning step of 10 envs, so 57.7 minutes at that load (about 40
-    # on a core of its own, as hopper's 61.5 at load 3 is ~55 there); planning with a beam of 2 is under a minute.
+    # VQ-VAE 1.99 updates/s, prior 9.61, 0.09 s per planning step of 10 envs, so 57.7 minutes at that load (hopper
+    # medium's 61.5 at load 3 in the same table; its sweep run took 54 min): as long as a locomotion run, planning with
+    # a beam of 2 under a minute.
     "*/antmaze/*": &cpu_maze
       policy_kwargs:
         beam_width: 2
