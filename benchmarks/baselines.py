@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from machine import cpu_model, load_average  # benchmarks/machine.py: the script's folder is on sys.path
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.logger import configure
@@ -79,17 +80,9 @@ FIELDS = [
 
 def machine_line(threads: int) -> str:
     """CPU model, cores, load and library versions, for the results table."""
-    model = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     return (
-        f"{model}, {os.cpu_count()} cores shared with other jobs (1-min load {load:.1f} at write time), "
+        f"{cpu_model(platform.processor() or 'unknown CPU')}, {os.cpu_count()} cores shared with other jobs (1-min load "
+        f"{load_average():.1f} at write time), "
         f"torch {torch.__version__} with {threads} intra-op thread(s), Python {platform.python_version()}"
     )
 

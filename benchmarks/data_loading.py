@@ -23,6 +23,7 @@ from typing import Any
 
 import minari
 import numpy as np
+from machine import cpu_model, load_average  # benchmarks/machine.py: the script's folder is on sys.path
 
 from sb3_tap.data import EpisodeData, TrajectoryWindows, Transitions, load_episodes
 
@@ -55,17 +56,9 @@ def _windows(episodes: EpisodeData) -> TrajectoryWindows:
 
 
 def _machine() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     return (
-        f"machine: {cpu}, {os.cpu_count()} cores (shared; load average {load:.1f} at start), "
+        f"machine: {cpu_model(platform.processor() or platform.machine())}, {os.cpu_count()} cores (shared; load "
+        f"average {load_average():.1f} at start), "
         f"Python {platform.python_version()}, numpy {np.__version__}, minari {minari.__version__}"
     )
 

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from machine import cpu_model  # benchmarks/machine.py: the script's folder is on sys.path
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -51,14 +52,6 @@ class CountingPredictor:
     ) -> Any:
         self.rows.append(len(observation))
         return self.model.predict(observation, state=state, episode_start=episode_start, deterministic=deterministic)
-
-
-def cpu_model() -> str:
-    with open("/proc/cpuinfo") as cpuinfo:
-        for line in cpuinfo:
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    return platform.processor() or platform.machine()
 
 
 def load_line() -> str:
@@ -187,8 +180,9 @@ def main() -> int:
     plain = run_arm("plain", model, args)
     active = run_arm("active", model, args)
     machine = (
-        f"{cpu_model()}, {os.cpu_count()} cores, torch {torch.__version__}, {args.threads} torch thread(s), "
-        f"Python {platform.python_version()}, 1/5/15-min load average {load_line()} at write time"
+        f"{cpu_model(platform.processor() or platform.machine())}, {os.cpu_count()} cores, torch {torch.__version__}, "
+        f"{args.threads} torch thread(s), Python {platform.python_version()}, 1/5/15-min load average {load_line()} at "
+        "write time"
     )
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(report(args, plain, active, probe, command, machine))

@@ -76,6 +76,7 @@ from typing import Any
 import numpy as np
 import torch
 from gymnasium import spaces
+from machine import cpu_model, load_average  # benchmarks/machine.py: the script's folder is on sys.path
 
 from sb3_tap.baselines.tt import random_tt_policy, time_tt_decisions
 from sb3_tap.common import transformer as transformer_module
@@ -136,26 +137,14 @@ WIDTH_TARGET = ("width 512, random weights, bf16: <= 150 ms", "median_ms", 150.0
 MIN_TARGET_DECISIONS = 60
 
 
-def load_average() -> float:
-    return os.getloadavg()[0]
-
-
-def cpu_model() -> str:
-    with open("/proc/cpuinfo") as cpuinfo:
-        for line in cpuinfo:
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    return "unknown CPU"
-
-
 def machine_id() -> str:
     """The machine a row was measured on (the CSV's ``machine`` column): CPU, cores, torch, Python."""
-    return f"{cpu_model()}, {os.cpu_count()} cores, torch {torch.__version__}, Python {platform.python_version()}"
+    return f"{cpu_model('unknown CPU')}, {os.cpu_count()} cores, torch {torch.__version__}, Python {platform.python_version()}"
 
 
 def machine_line(threads: int) -> str:
     return (
-        f"{cpu_model()}, {os.cpu_count()} cores (shared with other jobs unless the load average says otherwise), "
+        f"{cpu_model('unknown CPU')}, {os.cpu_count()} cores (shared with other jobs unless the load average says otherwise), "
         f"torch {torch.__version__}, {threads} torch thread(s), Python {platform.python_version()}, 1/5/15-min load "
         f"average {' / '.join(f'{x:.2f}' for x in os.getloadavg())} at write time"
     )

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from machine import cpu_model, load_average  # benchmarks/machine.py: the script's folder is on sys.path
 from stable_baselines3.common.callbacks import CheckpointCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 
@@ -40,10 +41,8 @@ RESULTS = Path(__file__).parent / "results"
 
 def machine_description() -> str:
     """CPU model, cores, load average, torch threads and version: timings here depend on all of them."""
-    cpuinfo = Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").exists() else ""
-    model = re.search(r"model name\s*:\s*(.*)", cpuinfo)
-    cpu = model.group(1) if model else platform.processor() or platform.machine()
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    cpu = cpu_model(platform.processor() or platform.machine())
+    load = load_average()
     threads = torch.get_num_threads()
     return f"{cpu}, {os.cpu_count()} cores, 1-min load {load:.1f}, {threads} torch thread(s), torch {torch.__version__}"
 
