@@ -116,7 +116,7 @@ default: &locomotion
 
 profiles:
   # `cpu`: ~25-minute runs on 2 CPU cores (one torch thread per run, two runs at a time, evaluation included): width 128
-  # x 3 layers, batch 128, 10000 updates in bf16. It is the score study's `fast_cosine` arm
+  # x 3 layers, batch 128, 10000 updates in bf16 (55-60 minutes in float32, on a CPU without native bf16). It is the score study's `fast_cosine` arm
   # (studies/tap_score/results/tap_ablations/README.md, section 3): the first cpu profile's sizes (`cpu_v1`: 5000
   # updates, sequence_length 24, dropout 0.1, a constant 2e-4; the committed cpu sweep's TAP runs, the benchmark model
   # and the study's base arm were trained with it; it is kept at the tag score-study-v1) with sequence_length 15 (= H:
