@@ -5,8 +5,9 @@
 
 For each dataset of the sweeps' ``results.csv`` files: TAP's mean final normalised score over its seeds minus the best
 mean among the model-free baselines (IQL, CQL, TD3+BC, BC) on the same dataset, with the standard error of that
-difference (the two means' standard errors over seeds, in quadrature; a one-seed mean counts as s.e. 0, so such rows are
-marked). The action dimension is read from the dataset (its action space). Writes
+difference (the two means' standard errors over seeds, in quadrature; a one-seed mean's is its episodes' s.e., which
+leaves out the spread between seeds, so such rows are marked). The action dimension is read from the dataset (its action
+space). Writes
 ``benchmarks/results/advantage_by_dimension.md`` (the table) and ``advantage_by_dimension.png`` (the differences
 against the action dimension, one point per dataset, +- one s.e.).
 
@@ -42,17 +43,20 @@ def action_dimension(dataset_ids: str) -> int:
     return int(space.shape[0])
 
 
-def mean_and_se(scores: list[float]) -> tuple[float, float]:
-    """Mean over seeds and its standard error (0 for a single seed)."""
-    return float(np.mean(scores)), standard_error(scores) if len(scores) > 1 else 0.0
+def mean_and_se(runs: list[tuple[float, float]]) -> tuple[float, float]:
+    """Mean over seeds of (score, s.e. over episodes) pairs and its standard error: over the seeds, or for a single seed
+    its episodes' (on pen one seed's 10 episodes alone spread by +-40 to +-80 points: an s.e. of 0 would hide it)."""
+    scores = [score for score, _ in runs]
+    return float(np.mean(scores)), standard_error(scores) if len(scores) > 1 else runs[0][1]
 
 
 def advantage_rows(rows: list[ResultRow]) -> list[dict[str, object]]:
     """One record per dataset that has TAP and at least one model-free baseline: the difference and what it is made of."""
-    scores: dict[tuple[str, str, str], dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
+    scores: dict[tuple[str, str, str], dict[str, list[tuple[float, float]]]] = defaultdict(lambda: defaultdict(list))
     for row in rows:
         if row.normalized_score is not None:
-            scores[(row.environment, row.dataset, row.dataset_ids)][row.algo].append(row.normalized_score)
+            run = (row.normalized_score, row.normalized_score_se or 0.0)
+            scores[(row.environment, row.dataset, row.dataset_ids)][row.algo].append(run)
     records = []
     for (environment, dataset, dataset_ids), by_algo in scores.items():
         baselines = {algo: mean_and_se(by_algo[algo]) for algo in MODEL_FREE if by_algo.get(algo)}
@@ -83,7 +87,8 @@ def markdown(records: list[dict[str, object]], sources: list[Path]) -> str:
         "# TAP's score minus the best model-free baseline's, against the action dimension",
         "",
         "Final D4RL normalised scores (x100), mean over seeds; s.e. of the difference from the seeds of both "
-        "(a one-seed mean counts as s.e. 0: such rows are marked *). Made by `python benchmarks/advantage_by_dimension.py` "
+        "(a one-seed mean's is its episodes' s.e., without the spread between seeds: such rows are marked *). "
+        "Made by `python benchmarks/advantage_by_dimension.py` "
         "from " + ", ".join(f"`{path.relative_to(ROOT.parent)}`" for path in sources) + ".",
         "",
         "| action dim | environment | dataset | TAP (seeds) | best model-free (seeds) | TAP - best |",
