@@ -131,13 +131,15 @@ def main() -> None:
         "# Issue 36: the candidate defaults on the medium datasets (`python studies/tap_default/loeo.py`)",
         "",
         "Final evaluation of each run (10 episodes, env seeds from seed + 10000). Seeds: each seed's score ± its s.e. "
-        "over episodes, and in brackets its margin over the dataset's own score in that s.e.; mean ± s.e. over seeds; "
-        "'not above': seeds not more than 2 of their s.e. above the data (the issue's target: none). A seed labelled "
-        "bN is seed N of a run another table trained with the arm's exact settings on a CPU with native bfloat16 "
-        "(loeo.REUSED); plain N: this study's run, on the float32 AMD EPYC.",
+        "over episodes, and in brackets its margin over the dataset's own score in that s.e. A seed labelled bN is seed "
+        "N of a run another table trained with the arm's exact settings on a CPU with native bfloat16 (loeo.REUSED); "
+        "plain N: this study's run, on the float32 AMD EPYC. Mean: over seeds ± its s.e. over seeds, and in brackets "
+        "its margin over the data in that s.e. (the issue's target: > 2 on every medium dataset, 3 seeds). At the data: "
+        "seeds whose score is not above the data's by more than their own s.e. (`sb3-tap evaluate`'s flag; the "
+        "target: none); not 2 s.e. above: the stricter count of seeds not above it by 2 of their s.e.",
         "",
-        "| arm | dataset | data | seeds | mean | not above |",
-        "|---|---|---|---|---|---|",
+        "| arm | dataset | data | seeds | mean (margin) | at the data | not 2 s.e. above |",
+        "|---|---|---|---|---|---|---|",
     ]
     means: dict[str, dict[str, float]] = {}
     for arm in ARMS:
@@ -146,15 +148,19 @@ def main() -> None:
             if not seeds:
                 continue
             own = data.get(dataset)
-            cells, at_data = [], 0
+            cells, at_data, below_two = [], 0, 0
             for seed, run in sorted(seeds.items()):
                 margin = (run["score"] - own) / max(run["se"], 1e-9) if own is not None else float("nan")
-                at_data += bool(margin <= 2.0) if own is not None else 0
+                at_data += bool(margin <= 1.0)
+                below_two += bool(margin <= 2.0)
                 cells.append(f"{seed}: {run['score']:.1f} ± {run['se']:.1f} ({margin:+.1f})")
             mean, se = mean_se([run["score"] for run in seeds.values()])
             means.setdefault(arm, {})[dataset] = mean
             own_text = f"{own:.1f}" if own is not None else "?"
-            lines.append(f"| {arm} | {dataset} | {own_text} | {'; '.join(cells)} | {fmt(mean, se)} | {at_data} |")
+            mean_text = fmt(mean, se)
+            if own is not None and not np.isnan(se):
+                mean_text += f" ({(mean - own) / max(se, 1e-9):+.1f})"
+            lines.append(f"| {arm} | {dataset} | {own_text} | {'; '.join(cells)} | {mean_text} | {at_data} | {below_two} |")
     lines += [
         "",
         "## Leave one environment out",
