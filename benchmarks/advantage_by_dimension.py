@@ -19,6 +19,8 @@ package's data.
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import math
 from collections import defaultdict
 from pathlib import Path
@@ -48,6 +50,27 @@ def mean_and_se(runs: list[tuple[float, float]]) -> tuple[float, float]:
     its episodes' (on pen one seed's 10 episodes alone spread by +-40 to +-80 points: an s.e. of 0 would hide it)."""
     scores = [score for score, _ in runs]
     return float(np.mean(scores)), standard_error(scores) if len(scores) > 1 else runs[0][1]
+
+
+def reevaluated(rows: list[ResultRow], folders: list[Path]) -> tuple[list[ResultRow], int]:
+    """The rows with the scores of a later evaluation on more episodes where one exists (``FOLDER/<algo>/<run
+    name>.json``, an ``sb3-tap evaluate`` report, as ``studies/adroit/reevaluate.py`` writes them), and how many."""
+    replaced, out = 0, []
+    for row in rows:
+        for folder in folders:
+            candidate = folder / row.algo / f"{Path(row.run_dir).name}.json"
+            if candidate.is_file():
+                report = candidate
+                break
+        else:
+            report = None
+        if report is None:
+            out.append(row)
+            continue
+        score = json.loads(report.read_text())["normalized_score"]
+        out.append(dataclasses.replace(row, normalized_score=score["mean"], normalized_score_se=score["se"]))
+        replaced += 1
+    return out, replaced
 
 
 def advantage_rows(rows: list[ResultRow]) -> list[dict[str, object]]:
@@ -150,6 +173,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--results", nargs="+", type=Path, default=SWEEPS, help="results.csv files of comparison sweeps")
     parser.add_argument("--out", type=Path, default=ROOT / "results" / "advantage_by_dimension", help="output stem")
+    parser.add_argument(
+        "--reevaluated",
+        nargs="*",
+        type=Path,
+        default=[],
+        help="folders of later evaluations on more episodes (<algo>/<run name>.json) that replace those runs' scores",
+    )
     args = parser.parse_args()
     sources = [path for path in args.results if path.exists()]
     missing = [path for path in args.results if not path.exists()]
@@ -157,8 +187,12 @@ def main() -> None:
         print("not found (skipped): " + ", ".join(map(str, missing)))
     if not sources:
         raise SystemExit(f"expected at least one results.csv, found none of {[str(p) for p in args.results]}")
-    records = advantage_rows([row for path in sources for row in read_csv(path)])
+    rows, replaced = reevaluated([row for path in sources for row in read_csv(path)], args.reevaluated)
+    records = advantage_rows(rows)
     text = markdown(records, sources)
+    if args.reevaluated:
+        folders = ", ".join(f"`{folder}`" for folder in args.reevaluated)
+        text += f"\n{replaced} runs scored by their later evaluation on more episodes instead (from {folders}).\n"
     args.out.with_suffix(".md").write_text(text)
     plot(records, args.out.with_suffix(".png"))
     print(text)
