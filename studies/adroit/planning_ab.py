@@ -7,9 +7,10 @@
 
 Each (run, setting) cell is one :func:`sb3_tap.zoo.evaluate.evaluate` call (the run's final model, deterministic,
 env i reset with seed + i) whose report goes to ``results/<name>/<run name>/<setting>.json``; a cell whose report
-exists is skipped, so the command resumes. ``results/<name>/table.md`` then gives, per dataset, each setting's score
-and success rate pooled over its runs' episodes, and the paired difference to ``default`` (the same run and env seed
-in both arms), mean ± s.e. over the pairs. The env seeds from 0 are not the sweep's (seed + 10000): an A/B here does
+exists is skipped, so the command resumes (``--out`` puts the A/B's folder elsewhere, e.g. beside another study).
+``results/<name>/table.md`` then gives, per dataset, each setting's score and success rate pooled over its runs'
+episodes, and the paired difference to ``default`` (the same run and env seed in both arms), mean ± s.e. over the
+pairs. The env seeds from 0 are not the sweep's (seed + 10000): an A/B here does
 not reuse the episodes that the sweep's table reports.
 """
 
@@ -112,12 +113,13 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=15)
     parser.add_argument("--seed", type=int, default=0, help="env seed of the first episode (episode i: seed + i)")
     parser.add_argument("--n-envs", type=int, default=None, help="envs side by side (default: one per episode)")
+    parser.add_argument("--out", type=Path, default=ROOT / "results", help="folder of the A/B folders")
     parser.add_argument("--report-only", action="store_true", help="only rebuild table.md from the reports on disk")
     args = parser.parse_args()
     if "default" not in args.settings:
         raise SystemExit(f"the settings must include 'default' (the paired differences' base); given {args.settings}")
     planned = {setting: parse_setting(setting) for setting in args.settings}
-    out = ROOT / "results" / args.name
+    out = args.out / args.name
     reports: dict[tuple[str, str], dict[str, Any]] = {}
     for run_path in map(Path, args.runs):
         for setting, planning in planned.items():
