@@ -6,10 +6,10 @@ name: tap_default_cpu_v1
 log_folder: studies/tap_default/results/cpu_v1
 profile: cpu
 seeds: [0]
-datasets:
-  - sb3tap/hopper/medium-v0
-  - sb3tap/halfcheetah/medium-v0
+datasets:  # ant first: the only medium dataset without a cpu_v1 run (the bf16 tables have hopper and halfcheetah)
   - sb3tap/ant/medium-v0
+  - sb3tap/halfcheetah/medium-v0
+  - sb3tap/hopper/medium-v0
 algos:
   tap:
     params:
