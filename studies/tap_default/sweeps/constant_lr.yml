@@ -6,10 +6,10 @@ name: tap_default_constant_lr
 log_folder: studies/tap_default/results/constant_lr
 profile: cpu
 seeds: [0]
-datasets:
-  - sb3tap/hopper/medium-v0
+datasets:  # hopper last: the score study's bf16 hopper runs stand in for it (loeo.REUSED)
   - sb3tap/halfcheetah/medium-v0
   - sb3tap/ant/medium-v0
+  - sb3tap/hopper/medium-v0
 algos:
   tap:
     params:
