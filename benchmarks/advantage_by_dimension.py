@@ -57,13 +57,8 @@ def reevaluated(rows: list[ResultRow], folders: list[Path]) -> tuple[list[Result
     name>.json``, an ``sb3-tap evaluate`` report, as ``studies/adroit/reevaluate.py`` writes them), and how many."""
     replaced, out = 0, []
     for row in rows:
-        for folder in folders:
-            candidate = folder / row.algo / f"{Path(row.run_dir).name}.json"
-            if candidate.is_file():
-                report = candidate
-                break
-        else:
-            report = None
+        candidates = (folder / row.algo / f"{Path(row.run_dir).name}.json" for folder in folders)
+        report = next((path for path in candidates if path.is_file()), None)
         if report is None:
             out.append(row)
             continue

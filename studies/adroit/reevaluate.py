@@ -29,8 +29,10 @@ ROOT = Path(__file__).resolve().parent
 
 
 def summary(values: list[float]) -> tuple[float, float]:
-    array = np.asarray(values, dtype=float)
-    return float(array.mean()), float(array.std(ddof=1) / np.sqrt(len(array))) if len(array) > 1 else float("nan")
+    """Mean and its standard error (NaN for one value: no spread to estimate)."""
+    from sb3_tap.common.statistics import standard_error
+
+    return float(np.mean(values)), standard_error(values) if len(values) > 1 else float("nan")
 
 
 def table(sweep_name: str, episodes: int, seed: int, reports: dict[tuple[str, str, int], dict[str, Any]], command: str) -> str:
