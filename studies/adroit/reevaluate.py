@@ -101,11 +101,16 @@ def main() -> None:
     out = ROOT / "results" / f"{sweep.name}_{args.episodes}ep"
     n_envs = args.n_envs or args.episodes
     reports: dict[tuple[str, str, int], dict[str, Any]] = {}
+    missing: list[str] = []
     for run in sweep.runs:
         dataset = "+".join(run.dataset.ids)
         copy = out / run.algo / f"{run.run_dir.name}.json"
         if not copy.is_file() and not args.report_only and RunDir(run.run_dir).is_complete():
             report_file = run.run_dir / f"evaluation_final_seed{args.seed}_{args.episodes}ep_{n_envs}envs.json"
+            if not report_file.is_file() and not RunDir(run.run_dir).final_model().is_file():
+                # Model files are not committed: a run finished on another machine has its result but no model here.
+                missing.append(str(run.run_dir))
+                continue
             if not report_file.is_file():
                 from sb3_tap.zoo.evaluate import evaluate
 
@@ -123,6 +128,8 @@ def main() -> None:
             shutil.copyfile(report_file, copy)
         if copy.is_file():
             reports[(run.algo, dataset, run.seed)] = json.loads(copy.read_text())
+    for run_dir in missing:
+        print(f"[reevaluate] skipped {run_dir}: finished, but its model file is not on this machine (rerun the run)")
     if not reports:
         raise SystemExit(f"no finished run of {args.sweep} under {sweep.log_folder} (nor copies under {out})")
     command = "python studies/adroit/reevaluate.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])

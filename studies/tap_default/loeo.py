@@ -22,7 +22,9 @@ from __future__ import annotations
 
 import json
 import os
+import tempfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
@@ -31,6 +33,8 @@ ROOT = Path(__file__).resolve().parent
 REPO = ROOT.parents[1]
 ENVIRONMENTS = {"hopper": "Hopper", "halfcheetah": "HalfCheetah", "ant": "Ant"}
 ARMS = ("cpu", "cpu_v1", "seq24", "dropout", "constant_lr", "u5000")
+#: the 9-dataset locomotion table whose datasets the second leave-one-environment-out judges on (every one with runs)
+ALL_DATASETS_SWEEP = REPO / "zoo_configs" / "sweeps" / "cpu_hopper_halfcheetah_ant.yml"
 # arm -> (label prefix, log folder of a sweep that trained the arm's settings): b = bf16 CPU (mixed precision on).
 REUSED: dict[str, tuple[tuple[str, str], ...]] = {
     "cpu": (("b", "benchmarks/results/sweeps/cpu_hopper_halfcheetah_ant"),),  # the 9-dataset table's TAP runs
@@ -55,12 +59,22 @@ def final_score(path: Path) -> dict[str, float] | None:
     return {"score": float(final["normalized_score"]), "se": float(final.get("normalized_score_se") or 0.0)}
 
 
-def reused_runs(arm: str, sweep_file: Path) -> dict[str, dict[str, dict[str, float]]]:
-    """dataset id -> label -> {score, se} of the runs :data:`REUSED` lends the arm, each checked to have its settings."""
+def reused_runs(arm: str, sweep_file: Path, datasets: list[Any] | None = None) -> dict[str, dict[str, dict[str, float]]]:
+    """dataset id -> label -> {score, se} of the runs :data:`REUSED` lends the arm, each checked to have its settings.
+
+    :param datasets: other datasets than the sweep file's (its ``datasets`` entries' syntax), with the arm's settings
+    """
     from sb3_tap.zoo.settings_diff import setting_differences
     from sb3_tap.zoo.sweep import load_sweep, resolve_run
 
-    sweep = load_sweep(sweep_file)
+    if datasets is None:
+        sweep = load_sweep(sweep_file)
+    else:  # the same arm on other datasets: its sweep file with another dataset list
+        with tempfile.TemporaryDirectory() as folder:
+            spec = yaml.safe_load(sweep_file.read_text())
+            other = Path(folder) / sweep_file.name
+            other.write_text(yaml.safe_dump({**spec, "datasets": datasets}))
+            sweep = load_sweep(other)
     runs: dict[str, dict[str, dict[str, float]]] = {}
     for prefix, folder in REUSED.get(arm, ()):
         for run in {(tuple(r.dataset.ids), r.algo): r for r in sweep.runs}.values():
@@ -123,6 +137,77 @@ def fmt(mean: float, se: float) -> str:
     return f"{mean:.1f}" if np.isnan(se) else f"{mean:.1f} ± {se:.1f}"
 
 
+def leave_one_environment_out(datasets: list[str], means: dict[str, dict[str, float]]) -> list[str]:
+    """Table rows: for each environment left out, the arm chosen on the others' datasets against the best one there."""
+    lines = []
+    for left_out in ENVIRONMENTS:
+        held = [d for d in datasets if dataset_env(d) == left_out]
+        train = [d for d in datasets if dataset_env(d) != left_out]
+        candidates = {arm: m for arm, m in means.items() if train and all(d in m for d in train)}
+        judged = {arm: m for arm, m in means.items() if held and all(d in m for d in held)}
+        if not candidates or not judged:
+            lines.append(f"| {ENVIRONMENTS[left_out]} | (missing runs) | | | | |")
+            continue
+        chosen = max(candidates, key=lambda arm: float(np.mean([candidates[arm][d] for d in train])))
+        best = max(judged, key=lambda arm: float(np.mean([judged[arm][d] for d in held])))
+        best_score = float(np.mean([judged[best][d] for d in held]))
+        if chosen in judged:
+            chosen_score = float(np.mean([judged[chosen][d] for d in held]))
+            lines.append(
+                f"| {ENVIRONMENTS[left_out]} | {chosen} | {chosen_score:.1f} | {best} | {best_score:.1f} | "
+                f"{best_score - chosen_score:.1f} |"
+            )
+        else:
+            lines.append(f"| {ENVIRONMENTS[left_out]} | {chosen} | (not run there) | {best} | {best_score:.1f} | |")
+    return lines
+
+
+def every_dataset_section() -> list[str]:
+    """The arms on every locomotion dataset of the 9-dataset table where runs with their settings exist (this study's
+    and :data:`REUSED`'s), and leave one environment out on the datasets every compared arm has (common support)."""
+    entries = yaml.safe_load(ALL_DATASETS_SWEEP.read_text())["datasets"]
+    runs: dict[str, dict[str, dict[str, dict[str, float]]]] = {}
+    for arm in ARMS:
+        own = arm_runs(arm)
+        for dataset, labelled in reused_runs(arm, ROOT / "sweeps" / f"{arm}.yml", entries).items():
+            own.setdefault(dataset, {}).update(labelled)
+        runs[arm] = own
+    datasets = list(dict.fromkeys(d for arm in runs.values() for d in arm))
+    datasets.sort(key=lambda d: list(ENVIRONMENTS).index(dataset_env(d)))
+    # an arm enters the comparison only with runs on at least one dataset of every environment
+    arms = [arm for arm in ARMS if {dataset_env(d) for d in runs[arm]} == set(ENVIRONMENTS)]
+    common = [d for d in datasets if all(d in runs[arm] for arm in arms)]
+    means = {arm: {d: float(np.mean([r["score"] for r in runs[arm][d].values()])) for d in common} for arm in arms}
+    lines = [
+        "",
+        "## Beyond the medium datasets",
+        "",
+        f"Every dataset of the 9-dataset locomotion table (`{ALL_DATASETS_SWEEP.relative_to(REPO)}`) on which an arm has "
+        "runs with its exact settings (its own and loeo.REUSED's: mean over seeds ± s.e. over seeds, seeds in brackets; "
+        "— none). Arms with runs in every environment: " + ", ".join(arms) + ". The leave-one-environment-out below "
+        "chooses and judges on the datasets all of them have (marked *): an arm's mean there is over every such "
+        "dataset of an environment, not only its medium one.",
+        "",
+        "| dataset | " + " | ".join(arms) + " |",
+        "|---|" + "---|" * len(arms),
+    ]
+    for dataset in datasets:
+        cells = []
+        for arm in arms:
+            seeds = runs[arm].get(dataset)
+            cells.append(fmt(*mean_se([r["score"] for r in seeds.values()])) + f" ({len(seeds)})" if seeds else "—")
+        name = dataset.replace("sb3tap/", "") + (" *" if dataset in common else "")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    pooled = [f"{np.mean(list(means[arm].values())):.1f}" for arm in arms]
+    lines += [
+        "| **mean over the * datasets** | " + " | ".join(pooled) + " |",
+        "",
+        "| left out | chosen on the others | its score there | best arm there | its score | regret |",
+        "|---|---|---|---|---|---|",
+    ]
+    return lines + leave_one_environment_out(common, means)
+
+
 def main() -> None:
     runs = {arm: arm_runs(arm) for arm in ARMS}
     datasets = sorted({d for arm in runs.values() for d in arm}, key=lambda d: list(ENVIRONMENTS).index(dataset_env(d)))
@@ -171,25 +256,8 @@ def main() -> None:
         "| left out | chosen on the others | its score there | best arm there | its score | regret |",
         "|---|---|---|---|---|---|",
     ]
-    for left_out in ENVIRONMENTS:
-        held = [d for d in datasets if dataset_env(d) == left_out]
-        train = [d for d in datasets if dataset_env(d) != left_out]
-        candidates = {arm: m for arm, m in means.items() if train and all(d in m for d in train)}
-        judged = {arm: m for arm, m in means.items() if held and all(d in m for d in held)}
-        if not candidates or not judged:
-            lines.append(f"| {ENVIRONMENTS[left_out]} | (missing runs) | | | | |")
-            continue
-        chosen = max(candidates, key=lambda arm: float(np.mean([candidates[arm][d] for d in train])))
-        best = max(judged, key=lambda arm: float(np.mean([judged[arm][d] for d in held])))
-        best_score = float(np.mean([judged[best][d] for d in held]))
-        if chosen in judged:
-            chosen_score = float(np.mean([judged[chosen][d] for d in held]))
-            lines.append(
-                f"| {ENVIRONMENTS[left_out]} | {chosen} | {chosen_score:.1f} | {best} | {best_score:.1f} | "
-                f"{best_score - chosen_score:.1f} |"
-            )
-        else:
-            lines.append(f"| {ENVIRONMENTS[left_out]} | {chosen} | (not run there) | {best} | {best_score:.1f} | |")
+    lines += leave_one_environment_out(datasets, means)
+    lines += every_dataset_section()
     text = "\n".join(lines) + "\n"
     out = ROOT / "results" / "table.md"
     out.parent.mkdir(parents=True, exist_ok=True)
