@@ -7,11 +7,10 @@
 Each (run, setting) cell is ``--episodes`` episodes, episode i on its own env reset with seed ``--seed + i``, so every
 setting and every run meets the same starts; the setting is applied with ``TAP.set_planning`` (``default``: the run's
 own settings; the pseudo-setting ``checkpoint:N`` plans with the run's checkpoint at update N,
-``rl_model_N_steps.zip``, instead of its final model, with the run's own planning settings). The episodes of one cell
-step side by side and are planned in one batch, but only the envs whose
-episode is still running are planned for (``sb3-tap evaluate`` keeps planning for envs whose episode has ended, as
-SB3's ``evaluate_policy`` does: that is most of its time on hopper, where episodes end at very different steps). The
-env of every row is passed to the planner, so per-env random streams do not depend on which envs are still running.
+``rl_model_N_steps.zip``, instead of its final model, with the run's own planning settings). A cell is one call of
+the package's evaluation (:func:`sb3_tap.zoo.evaluate.evaluate`, as ``sb3-tap evaluate``: one env per episode,
+deterministic actions), so a cell here and an ``sb3-tap evaluate --seed S --episodes N`` of the same model and
+settings see the same episodes.
 
 Reports go to ``OUT/NAME/reports/<run>/<setting>.json`` (a cell whose report exists is skipped, so an interrupted
 study resumes) and the table to ``OUT/NAME/table.md`` after each cell: per dataset, the mean +- s.e. over all
@@ -24,7 +23,6 @@ import argparse
 import json
 import os
 import re
-import time
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
@@ -40,64 +38,41 @@ def setting_name(setting: str) -> str:
 
 
 def run_cell(run_path: Path, planning: dict[str, Any], episodes: int, seed: int) -> dict[str, Any]:
-    """Episodes of one run under one planning setting (see the module docstring)."""
-    import torch
+    """Episodes of one run under one planning setting (see the module docstring), through the package's evaluation
+    (:func:`sb3_tap.zoo.evaluate.evaluate`: one env per episode, env i reset with ``seed + i``, deterministic)."""
+    import tempfile
 
-    from sb3_tap.data.scores import normalize_returns, reference_scores
-    from sb3_tap.tap import TAP
-    from sb3_tap.zoo.envs import make_env_factory
-    from sb3_tap.zoo.runs import RunDir, dataset_slug
+    from sb3_tap.zoo.evaluate import evaluate
+    from sb3_tap.zoo.runs import RunDir
 
     run = RunDir(run_path).require_run()
-    args, config = run.args(), run.config()
-    datasets = list(args["datasets"])
     planning = dict(planning)
     checkpoint = planning.pop("checkpoint", None)
-    model_file = run.final_model(dataset_slug(datasets))
-    if checkpoint is not None:
-        model_file = run_path / f"rl_model_{checkpoint}_steps.zip"
-    if not Path(model_file).is_file():
-        raise FileNotFoundError(f"{run_path}: no model file {model_file} (checkpoint {checkpoint!r})")
-    # allow_pickle: the study's own run directories, some saved before the JSON model format existed
-    model = TAP.load(str(model_file), device="cpu", allow_pickle=True)
-    if planning:
-        model.set_planning(**planning)
-    policy = model.policy
-    factory = make_env_factory(datasets, config.get("env_wrapper"))
-    envs = [factory() for _ in range(episodes)]
-    observations = np.stack([env.reset(seed=seed + i)[0] for i, env in enumerate(envs)]).astype(np.float32)
-    returns, lengths = np.zeros(episodes), np.zeros(episodes, dtype=int)
-    running = np.ones(episodes, dtype=bool)
-    policy.start_episodes(np.arange(episodes))
-    latencies, start = [], time.perf_counter()
-    low, high = model.action_space.low, model.action_space.high
-    while running.any():
-        rows = np.flatnonzero(running)
-        begin = time.perf_counter()
-        plan = policy.plan(torch.as_tensor(observations[rows]), deterministic=True, envs=rows)
-        latencies.append((time.perf_counter() - begin) / len(rows))
-        actions = plan.trajectory[:, 0, policy.obs_dim : policy.obs_dim + policy.action_dim].float().numpy()
-        for row, action in zip(rows, np.clip(actions, low, high), strict=True):
-            obs, reward, terminated, truncated, _ = envs[row].step(action)
-            observations[row] = obs
-            returns[row] += float(reward)
-            lengths[row] += 1
-            running[row] = not (terminated or truncated)
-    for env in envs:
-        env.close()
-    scores = normalize_returns(returns, reference_scores(datasets))
+    with tempfile.TemporaryDirectory() as folder:
+        report = evaluate(
+            str(run_path),
+            episodes=episodes,
+            n_envs=episodes,
+            deterministic=True,
+            which=f"checkpoint-{checkpoint}" if checkpoint is not None else "final",
+            seed=seed,
+            progress_bar=False,
+            planning=planning,
+            output=str(Path(folder) / "report.json"),
+            allow_pickle=True,  # the study's own run directories, some saved before the JSON model format existed
+        )
     return {
         "run": str(run_path),
-        "datasets": datasets,
-        "seed": int(args.get("seed", -1)),
-        "num_timesteps": int(model.num_timesteps),
+        "datasets": report["datasets"],
+        "seed": int(run.args().get("seed", -1)),
+        "num_timesteps": report["num_timesteps"],
         "planning": planning,
         "env_seeds": [seed, seed + episodes - 1],
-        "returns": returns.tolist(),
-        "lengths": lengths.tolist(),
-        "normalized_scores": np.asarray(scores).tolist(),
-        "latency_ms_per_env_median": 1000.0 * float(np.median(latencies)),
-        "wall_s": round(time.perf_counter() - start, 1),
+        "returns": report["returns"],
+        "lengths": report["lengths"],
+        "normalized_scores": report["normalized_scores"],
+        "latency_ms_per_env_median": report["latency_ms"]["per_env_median"],
+        "wall_s": report["wall_s"],
     }
 
 
