@@ -22,6 +22,8 @@ import argparse
 import dataclasses
 import json
 import math
+import shlex
+import sys
 from collections import defaultdict
 from pathlib import Path
 
@@ -100,13 +102,13 @@ def advantage_rows(rows: list[ResultRow]) -> list[dict[str, object]]:
     return sorted(records, key=lambda record: (record["action_dim"], record["environment"], record["dataset"]))
 
 
-def markdown(records: list[dict[str, object]], sources: list[Path]) -> str:
+def markdown(records: list[dict[str, object]], sources: list[Path], command: str) -> str:
     lines = [
         "# TAP's score minus the best model-free baseline's, against the action dimension",
         "",
         "Final D4RL normalised scores (x100), mean over seeds; s.e. of the difference from the seeds of both "
         "(a one-seed mean's is its episodes' s.e., without the spread between seeds: such rows are marked *). "
-        "Made by `python benchmarks/advantage_by_dimension.py` "
+        f"Made by `{command}` "
         "from " + ", ".join(f"`{path.relative_to(ROOT.parent)}`" for path in sources) + ".",
         "",
         "| action dim | environment | dataset | TAP (seeds) | best model-free (seeds) | TAP - best |",
@@ -184,7 +186,7 @@ def main() -> None:
         raise SystemExit(f"expected at least one results.csv, found none of {[str(p) for p in args.results]}")
     rows, replaced = reevaluated([row for path in sources for row in read_csv(path)], args.reevaluated)
     records = advantage_rows(rows)
-    text = markdown(records, sources)
+    text = markdown(records, sources, shlex.join(["python", "benchmarks/advantage_by_dimension.py", *sys.argv[1:]]))
     if args.reevaluated:
         folders = ", ".join(f"`{folder}`" for folder in args.reevaluated)
         text += f"\n{replaced} runs scored by their later evaluation on more episodes instead (from {folders}).\n"
