@@ -46,3 +46,22 @@ def test_a_cell_of_a_missing_checkpoint_is_an_error(finished_run: Path) -> None:
     ablations = load_study_script("tap_ablations")
     with pytest.raises(Exception, match="checkpoint"):
         ablations.run_cell(finished_run, {"checkpoint": 123456}, episodes=1, seed=0)
+
+
+def test_the_critic_copy_trains_with_the_given_expectile_and_plans_like_the_original(
+    finished_run: Path, tmp_path: Path
+) -> None:
+    from sb3_tap.tap import TAP
+
+    add_critic = load_study_script("tap_add_critic")
+    record = add_critic.add_critic(finished_run, tmp_path / "copy", updates=3, seed=0, expectile=0.9)
+    assert record["expectile"] == 0.9 and record["updates"] == 3
+    (model_file,) = (tmp_path / "copy").glob("*.zip")
+    copy = TAP.load(model_file, device="cpu")
+    assert copy.policy.critic is not None and copy.value_critic is not None and copy.value_critic.expectile == 0.9
+    assert (tmp_path / "copy" / "critic.json").is_file() and not (tmp_path / "copy" / "result.json").exists()
+    decoded = evaluate(str(finished_run), episodes=2, n_envs=2, seed=3, progress_bar=False, output=str(tmp_path / "a.json"))
+    with_critic = evaluate(
+        str(tmp_path / "copy"), episodes=2, n_envs=2, seed=3, progress_bar=False, output=str(tmp_path / "b.json")
+    )
+    assert with_critic["returns"] == decoded["returns"]  # bootstrap="decoded" never reads the critic
