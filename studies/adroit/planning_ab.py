@@ -43,15 +43,10 @@ def parse_setting(text: str) -> dict[str, Any]:
     return setting
 
 
-def mean_se(values: list[float]) -> tuple[float, float]:
-    """Mean and its standard error (NaN for one value: no spread to estimate)."""
-    from sb3_tap.common.statistics import standard_error
-
-    return float(np.mean(values)), standard_error(values) if len(values) > 1 else float("nan")
-
-
 def table(name: str, settings: list[str], reports: dict[tuple[str, str], dict[str, Any]], command: str) -> str:
     """Settings x datasets: pooled score and success, and the paired difference to default."""
+    from sb3_tap.common.statistics import format_mean_se, mean_se
+
     datasets = sorted({" + ".join(r["datasets"]) for r in reports.values()})
     runs = sorted({run for run, _ in reports})
     lines = [
@@ -77,12 +72,10 @@ def table(name: str, settings: list[str], reports: dict[tuple[str, str], dict[st
                 diffs.append("")
                 continue
             scores = [s for run in chosen for s in reports[(run, setting)]["normalized_scores"]]
-            mean, se = mean_se(scores)
-            cell = f"{mean:.1f} ± {se:.1f} ({len(chosen)}x{len(scores) // len(chosen)})"
+            cell = f"{format_mean_se(scores)} ({len(chosen)}x{len(scores) // len(chosen)})"
             successes = [float(s) for run in chosen for s in reports[(run, setting)].get("successes") or []]
             if successes:
-                rate, rate_se = mean_se(successes)
-                cell += f"; success {100 * rate:.0f} ± {100 * rate_se:.0f}%"
+                cell += f"; success {format_mean_se(100 * np.asarray(successes), digits=0)}%"
             cells.append(cell)
             pairs: list[float] = []
             for run in chosen:
@@ -91,7 +84,7 @@ def table(name: str, settings: list[str], reports: dict[tuple[str, str], dict[st
                     pairs += list(np.subtract(reports[(run, setting)]["normalized_scores"], base["normalized_scores"]))
             if pairs:
                 d_mean, d_se = mean_se(pairs)
-                diffs.append(f"{d_mean:+.1f} ± {d_se:.1f} ({len(pairs)})")
+                diffs.append(f"{d_mean:+.1f}" + (f" ± {d_se:.1f}" if d_se is not None else "") + f" ({len(pairs)})")
             else:
                 diffs.append("")
         lines.append(f"| {setting} | " + " | ".join(cells) + " |")

@@ -28,15 +28,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent
 
 
-def summary(values: list[float]) -> tuple[float, float]:
-    """Mean and its standard error (NaN for one value: no spread to estimate)."""
-    from sb3_tap.common.statistics import standard_error
-
-    return float(np.mean(values)), standard_error(values) if len(values) > 1 else float("nan")
-
-
 def table(sweep_name: str, episodes: int, seed: int, reports: dict[tuple[str, str, int], dict[str, Any]], command: str) -> str:
     """Datasets x algorithms: the mean over seeds of each run's mean (s.e. over seeds; over episodes for one seed)."""
+    from sb3_tap.common.statistics import mean_se
     from sb3_tap.zoo.registry import display_name
 
     algos = list(dict.fromkeys(algo for algo, _, _ in reports))
@@ -67,12 +61,12 @@ def table(sweep_name: str, episodes: int, seed: int, reports: dict[tuple[str, st
             if not cell:
                 row.append("—")
                 continue
-            mean, se = summary(cell["scores"])
-            se_text = f"{se:.1f}" if len(cell["scores"]) > 1 else f"{cell['episode_se'][0]:.1f}e"
+            mean, se = mean_se(cell["scores"])
+            se_text = f"{se:.1f}" if se is not None else f"{cell['episode_se'][0]:.1f}e"
             text = f"{mean:.1f} ± {se_text} ({len(cell['scores'])})"
             if cell["success"]:
-                rate, rate_se = summary(cell["success"])
-                text += f"; {100 * rate:.0f}%" + (f" ± {100 * rate_se:.0f}" if len(cell["success"]) > 1 else "")
+                rate, rate_se = mean_se(cell["success"])
+                text += f"; {100 * rate:.0f}%" + (f" ± {100 * rate_se:.0f}" if rate_se is not None else "")
             row.append(text)
         lines.append(f"| {dataset} | " + " | ".join(row) + " |")
     means = []

@@ -29,6 +29,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from sb3_tap.common.statistics import format_mean_se, mean_se
+
 ROOT = Path(__file__).resolve().parent
 REPO = ROOT.parents[1]
 ENVIRONMENTS = {"hopper": "Hopper", "halfcheetah": "HalfCheetah", "ant": "Ant"}
@@ -127,16 +129,6 @@ def dataset_scores(datasets: list[str]) -> dict[str, float | None]:
     return scores
 
 
-def mean_se(values: list[float]) -> tuple[float, float]:
-    array = np.asarray(values, dtype=float)
-    se = float(array.std(ddof=1) / np.sqrt(len(array))) if len(array) > 1 else float("nan")
-    return float(array.mean()), se
-
-
-def fmt(mean: float, se: float) -> str:
-    return f"{mean:.1f}" if np.isnan(se) else f"{mean:.1f} ± {se:.1f}"
-
-
 def leave_one_environment_out(datasets: list[str], means: dict[str, dict[str, float]]) -> list[str]:
     """Table rows: for each environment left out, the arm chosen on the others' datasets against the best one there."""
     lines = []
@@ -195,7 +187,7 @@ def every_dataset_section() -> list[str]:
         cells = []
         for arm in arms:
             seeds = runs[arm].get(dataset)
-            cells.append(fmt(*mean_se([r["score"] for r in seeds.values()])) + f" ({len(seeds)})" if seeds else "—")
+            cells.append(format_mean_se([r["score"] for r in seeds.values()]) + f" ({len(seeds)})" if seeds else "—")
         name = dataset.replace("sb3tap/", "") + (" *" if dataset in common else "")
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     pooled = [f"{np.mean(list(means[arm].values())):.1f}" for arm in arms]
@@ -239,11 +231,12 @@ def main() -> None:
                 at_data += bool(margin <= 1.0)
                 below_two += bool(margin <= 2.0)
                 cells.append(f"{seed}: {run['score']:.1f} ± {run['se']:.1f} ({margin:+.1f})")
-            mean, se = mean_se([run["score"] for run in seeds.values()])
+            scores = [run["score"] for run in seeds.values()]
+            mean, se = mean_se(scores)
             means.setdefault(arm, {})[dataset] = mean
             own_text = f"{own:.1f}" if own is not None else "?"
-            mean_text = fmt(mean, se)
-            if own is not None and not np.isnan(se):
+            mean_text = format_mean_se(scores)
+            if own is not None and se is not None:
                 mean_text += f" ({(mean - own) / max(se, 1e-9):+.1f})"
             lines.append(f"| {arm} | {dataset} | {own_text} | {'; '.join(cells)} | {mean_text} | {at_data} | {below_two} |")
     lines += [
