@@ -65,3 +65,12 @@ def test_the_critic_copy_trains_with_the_given_expectile_and_plans_like_the_orig
         str(tmp_path / "copy"), episodes=2, n_envs=2, seed=3, progress_bar=False, output=str(tmp_path / "b.json")
     )
     assert with_critic["returns"] == decoded["returns"]  # bootstrap="decoded" never reads the critic
+
+
+def test_a_critic_copy_with_an_expectile_outside_0_1_is_refused_before_anything_is_written(
+    finished_run: Path, tmp_path: Path
+) -> None:
+    add_critic = load_study_script("tap_add_critic")
+    with pytest.raises(ValueError, match=r"expectile must be a number in \(0, 1\), got 1.5"):
+        add_critic.add_critic(finished_run, tmp_path / "copy", updates=1, seed=0, expectile=1.5)
+    assert not (tmp_path / "copy").exists()
