@@ -21,7 +21,7 @@ from sb3_tap.zoo.errors import ZooError
 from sb3_tap.zoo.plots import curves_markdown, find_runs, learning_curves, score_panels
 from sb3_tap.zoo.registry import get_algo_class
 from sb3_tap.zoo.runs import RunDir
-from sb3_tap.zoo.sweep import flatten_params, load_sweep, resolve_run, warn_changed_runs
+from sb3_tap.zoo.sweep import flatten_params, load_sweep, parse_sweep, resolve_run, warn_changed_runs
 from sb3_tap.zoo.tables import ResultRow, adds_nothing_over_data, dataset_labels, markdown_table, read_csv, write_csv
 
 REPO = Path(__file__).parent.parent
@@ -302,6 +302,20 @@ def test_bad_dataset_seeds_are_refused(tmp_path: Path, tiny_dataset_id: str, cap
     assert f"seeds of datasets of {path} ({tiny_dataset_id}) must be an integer or a list of integers" in bad_sweep(
         capsys, path
     )
+
+
+def test_a_sweep_built_in_code_parses_as_its_file_does(tiny_dataset_id: str, tmp_path: Path) -> None:
+    path = write_sweep(tmp_path / "sweep.yml", [tiny_dataset_id], {"bc": {}, "iql": {"seeds": [3]}}, seeds=[0, 1])
+    from_file, from_mapping = load_sweep(path), parse_sweep(yaml.safe_load(path.read_text()), str(path))
+    assert [(run.algo, run.seed, run.run_dir) for run in from_file.runs] == [
+        (run.algo, run.seed, run.run_dir) for run in from_mapping.runs
+    ]
+    assert [run.seed for run in from_mapping.runs] == [0, 3, 1]
+    assert parse_sweep({"datasets": [tiny_dataset_id], "algos": ["bc"]}, "built", default_name="mine").name == "mine"
+    with pytest.raises(ZooError, match="built has no algos"):
+        parse_sweep({"datasets": [tiny_dataset_id]}, "built")
+    with pytest.raises(ZooError, match="built must be a mapping"):
+        parse_sweep([tiny_dataset_id], "built")
 
 
 def test_flatten_params_round_trip() -> None:

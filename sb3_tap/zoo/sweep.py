@@ -153,20 +153,31 @@ def load_sweep(path: str | Path, log_folder: str | None = None) -> Sweep:
     :raises ZooError: for a malformed file
     """
     path = Path(path)
-    data = load_yaml(path)
+    return parse_sweep(load_yaml(path), str(path), log_folder=log_folder, default_name=path.stem)
+
+
+def parse_sweep(data: Any, source: str, log_folder: str | None = None, default_name: str = "sweep") -> Sweep:
+    """A sweep from its mapping (a sweep file's content, or one built in code, e.g. a file's with other datasets).
+
+    :param data: the mapping with ``datasets`` and ``algos`` (and optionally name, log_folder, profile, seeds, ...)
+    :param source: where it came from, for the errors (a file name)
+    :param log_folder: override of its ``log_folder``
+    :param default_name: the sweep's name where the mapping has none
+    :raises ZooError: for a malformed mapping
+    """
     if not isinstance(data, dict):
-        raise ZooError(f"{path} must be a mapping with datasets and algos")
-    _unknown_keys(data, SWEEP_KEYS, str(path))
+        raise ZooError(f"{source} must be a mapping with datasets and algos")
+    _unknown_keys(data, SWEEP_KEYS, source)
     for key in ("datasets", "algos"):
         if not data.get(key):
-            raise ZooError(f"{path} has no {key}")
-    name = str(data.get("name", path.stem))
+            raise ZooError(f"{source} has no {key}")
+    name = str(data.get("name", default_name))
     folder = Path(log_folder or data.get("log_folder") or Path("logs") / "sweeps" / name)
-    default_seeds = _seeds(data.get("seeds", [0]), str(path))
-    params = check_mapping(data.get("params"), f"params of {path}")
+    default_seeds = _seeds(data.get("seeds", [0]), source)
+    params = check_mapping(data.get("params"), f"params of {source}")
     if not isinstance(data["datasets"], list):
-        raise ZooError(f"datasets of {path} must be a list")
-    datasets = [_dataset(entry, f"datasets of {path}") for entry in data["datasets"]]
+        raise ZooError(f"datasets of {source} must be a list")
+    datasets = [_dataset(entry, f"datasets of {source}") for entry in data["datasets"]]
     # The table's rows are (label, environment): two datasets with one label would pool their seeds in one cell.
     rows: dict[tuple[str, str], list[str]] = {}
     for dataset in datasets:
@@ -174,22 +185,22 @@ def load_sweep(path: str | Path, log_folder: str | None = None) -> Sweep:
     for (label, environment), ids in rows.items():
         if len(ids) > 1:
             raise ZooError(
-                f"datasets of {path}: {' and '.join(ids)} would share the table row {label} / {environment}; "
+                f"datasets of {source}: {' and '.join(ids)} would share the table row {label} / {environment}; "
                 "give them distinct labels ({ids: [...], label: ...})"
             )
-    algo_specs = _algo_specs(data["algos"], str(path))
-    sweep = Sweep(name, folder, datasets, [], means=_means(data.get("means"), datasets, str(path)))
+    algo_specs = _algo_specs(data["algos"], source)
+    sweep = Sweep(name, folder, datasets, [], means=_means(data.get("means"), datasets, source))
     order: list[tuple[int, int, int]] = []  # (seed rank, dataset, algorithm) of each run
     for algo_index, (raw_name, spec) in enumerate(algo_specs.items()):
         algo = canonical_algo(str(raw_name))
         if algo in sweep.algos:
-            raise ZooError(f"algos of {path}: {raw_name!r} is {algo!r} again (each algorithm once; seeds go in seeds:)")
+            raise ZooError(f"algos of {source}: {raw_name!r} is {algo!r} again (each algorithm once; seeds go in seeds:)")
         spec = spec or {}
         if not isinstance(spec, dict):
-            raise ZooError(f"algos.{raw_name} of {path} must be a mapping (seeds, params, profile)")
-        _unknown_keys(spec, ALGO_KEYS, f"algos.{raw_name} of {path}")
+            raise ZooError(f"algos.{raw_name} of {source} must be a mapping (seeds, params, profile)")
+        _unknown_keys(spec, ALGO_KEYS, f"algos.{raw_name} of {source}")
         sweep.algos.append(algo)
-        algo_params = deep_merge(params, check_mapping(spec.get("params"), f"algos.{raw_name}.params of {path}"))
+        algo_params = deep_merge(params, check_mapping(spec.get("params"), f"algos.{raw_name}.params of {source}"))
         algo_seeds = _seeds(spec["seeds"], f"algos.{raw_name}") if "seeds" in spec else None
         profile = spec.get("profile", data.get("profile"))
         for dataset_index, dataset in enumerate(datasets):

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -67,16 +66,13 @@ def reused_runs(arm: str, sweep_file: Path, datasets: list[Any] | None = None) -
     :param datasets: other datasets than the sweep file's (its ``datasets`` entries' syntax), with the arm's settings
     """
     from sb3_tap.zoo.settings_diff import setting_differences
-    from sb3_tap.zoo.sweep import load_sweep, resolve_run
+    from sb3_tap.zoo.sweep import load_sweep, parse_sweep, resolve_run
 
     if datasets is None:
         sweep = load_sweep(sweep_file)
-    else:  # the same arm on other datasets: its sweep file with another dataset list
-        with tempfile.TemporaryDirectory() as folder:
-            spec = yaml.safe_load(sweep_file.read_text())
-            other = Path(folder) / sweep_file.name
-            other.write_text(yaml.safe_dump({**spec, "datasets": datasets}))
-            sweep = load_sweep(other)
+    else:  # the same arm on other datasets: its sweep file's mapping with another dataset list
+        spec = yaml.safe_load(sweep_file.read_text())
+        sweep = parse_sweep({**spec, "datasets": datasets}, str(sweep_file), default_name=sweep_file.stem)
     runs: dict[str, dict[str, dict[str, float]]] = {}
     for prefix, folder in REUSED.get(arm, ()):
         for run in {(tuple(r.dataset.ids), r.algo): r for r in sweep.runs}.values():
