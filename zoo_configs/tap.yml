@@ -129,8 +129,9 @@ profiles:
   # medium 58.8 vs 54.2; hopper medium 40.9 vs 58.3 (cpu_v1 with a third seed: 82.7, 52.6, 39.5), +17.3 +- 17.5 seed by
   # seed, within the seeds' spread (study README, sections 4-7).
   # Chosen against cpu_v1 by leave-one-environment-out (issue 36; studies/tap_default/results/table.md, `python
-  # studies/tap_default/loeo.py`): on the 6 locomotion datasets where both have runs of their settings it picks cpu when
-  # hopper or ant is left out (regret 0 and 38.3) and cpu_v1 when halfcheetah is (regret 18.0), mean 69.1 vs 61.8. On
+  # studies/tap_default/loeo.py`): on the 6 locomotion datasets where both have runs of their settings it picks cpu
+  # all three ways (regret 0 on hopper and halfcheetah, 19.6 on ant, where cpu_v1's two seeds score 132.2 and 94.8
+  # against cpu's 93.9 +- 7.7), mean 69.1 vs 58.7. On
   # the medium datasets alone it would pick cpu_v1 all three ways: cpu's known weakness is single-policy medium data,
   # where the peaked prior and its OOD penalty can pin the plans to the data (hopper medium: 2 of 4 seeds at the data's
   # 36.2; `sb3-tap evaluate` flags such a run).
