@@ -1,0 +1,21 @@
+algo: cql
+datasets:
+- sb3tap/pointmaze/umaze-v0
+env: sb3tap/pointmaze/umaze-v0
+seed: 0
+profile: cpu
+tensorboard_log: null
+eval_freq: null
+eval_episodes: null
+n_timesteps: null
+params: []
+log_folder: logs
+run_dir: benchmarks/results/sweeps/cpu_pointmaze/cql/sb3tap-pointmaze-umaze-v0_seed0
+resume: null
+config_dir: null
+device: auto
+threads: 1
+verbose: 1
+progress_bar: true
+download: false
+video_freq: null
