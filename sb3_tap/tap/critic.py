@@ -9,10 +9,11 @@ of the decoded return-to-go (:data:`sb3_tap.tap.planning.BOOTSTRAPS`).
 
 Measured on 4 hopper models (20 paired episodes each: +36.6, -54.0, -36.4 and +0.6 points) and on the sparse reward of
 PointMaze (one model per maze, 30 paired episodes, expectile 0.9: UMaze +3.7 +- 4.1, Medium +15.3 +- 6.3 in score and
-no gain in success; studies/mazes/README.md), no profile uses it: it is kept, in this module alone, until more maze
-models agree; the planner sees it only through its ``state_value`` hook. The score study's other uses of the critic
-(the ``"critic"`` planner, ``first_action_advantage``, the advantage-weighted prior) are deleted and reproducible at the
-git tag ``score-study-v1``.
+no gain in success; studies/mazes/README.md) and on pen (one model, 30 paired episodes, expectile 0.7: -5.0 +- 24.5;
+studies/adroit/README.md), no profile uses it: it is kept, in this module alone, until more maze models agree; the
+planner sees it only through its ``state_value`` hook. The score study's other uses of the critic (the ``"critic"``
+planner, ``first_action_advantage``, the advantage-weighted prior) are deleted and reproducible at the git tag
+``score-study-v1``.
 """
 
 from __future__ import annotations
