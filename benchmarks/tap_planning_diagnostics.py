@@ -11,7 +11,8 @@ the dataset's transitions where the dataset is here. Deterministic planning seed
 alone, so those plans are the ones the evaluation executed.
 
 The markdown table (one row per run) has the evaluation's normalised score (mean ± s.e. over episodes), the dataset's
-own score, ``≈data`` where the score is within its s.e. of it (``sb3-tap evaluate``'s flag), and the diagnostics:
+own score, ``≈data`` where the score is not above it by more than its s.e. (``sb3-tap evaluate``'s flag), and the
+diagnostics:
 
 * entropy: of the prior's first code p(z_1 | s), nats and % of ln K; top p: the most likely first code's probability;
 * binds: share of decisions whose executed plan has ln p below ``(H / L) ln(beta)`` (the OOD penalty lowers it);
@@ -170,8 +171,9 @@ def markdown(rows: list[dict[str, Any]], command: str) -> str:
         )
     lines += [
         "",
-        "Score: normalised score of the evaluation, mean ± s.e. over episodes; ≈data: within its s.e. of the dataset's own "
-        "score (the mean normalised return of its episodes), `sb3-tap evaluate`'s flag. Entropy: of the prior's first "
+        "Score: normalised score of the evaluation, mean ± s.e. over episodes; ≈data: not above the dataset's own score by "
+        "more than its s.e. (the dataset's score: the mean normalised return of its episodes), `sb3-tap evaluate`'s flag. "
+        "Entropy: of the prior's first "
         "code p(z_1 | s) at the visited states, nats (% of ln K). Top p: the most likely first code's probability. "
         "Binds: share of decisions whose executed plan's ln p is below (H / L) ln(beta), where the OOD penalty lowers "
         "its objective. Penalised: mean share of the last beam step's candidates below it. Predicted: the executed "

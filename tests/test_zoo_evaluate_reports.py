@@ -238,3 +238,14 @@ def test_the_guard_needs_a_score_and_the_datasets_own() -> None:
     check_planning_adds_something(report, None, None, [], True)  # flagged, but no observations kept
     assert report["planning_adds_nothing"] is True and report["planning_diagnostics"] is None
     assert planning_flag_lines(report)[-1] == "  (no diagnostics: the evaluation kept no observations)"
+
+
+@pytest.mark.parametrize(("mean", "where"), [(50.5, "(within the s.e.)"), (45.0, "(below it)")], ids=["within", "below"])
+def test_the_guard_says_whether_the_score_is_at_the_data_or_below_it(mean: float, where: str) -> None:
+    from sb3_tap.zoo.evaluate import check_planning_adds_something, planning_flag_lines
+
+    report: dict = {"normalized_score": {"mean": mean, "se": 1.0}, "dataset_score": 50.0}
+    check_planning_adds_something(report, None, None, [], True)
+    assert report["planning_adds_nothing"] is True
+    assert planning_flag_lines(report)[0].startswith(f"planning adds nothing over the data here: score {mean:.1f} +- 1.0")
+    assert where in planning_flag_lines(report)[0]

@@ -442,7 +442,9 @@ def test_success_curves_from_evaluations(tmp_path: Path) -> None:
         (51.6, 1.5, 52.7, True),  # the issue's run: within its s.e.
         (52.7, 0.0, 52.7, True),  # one episode: the very score
         (80.0, 3.0, 52.7, False),
-        (49.6, 3.0, 52.7, False),  # 3.1 below: just outside
+        (49.6, 3.0, 52.7, True),  # 3.1 below: worse than the data, flagged too
+        (55.0, 3.0, 52.7, True),  # 2.3 above: within the s.e.
+        (55.8, 3.0, 52.7, False),  # 3.1 above: just outside
         (None, 1.0, 52.7, False),
         (51.6, None, 52.7, False),
         (51.6, 1.5, None, False),
@@ -453,7 +455,7 @@ def test_adds_nothing_over_data(score: float | None, se: float | None, dataset_s
     assert adds_nothing_over_data(score, se, dataset_score) is flagged
 
 
-def test_tap_cells_within_their_se_of_the_datasets_score_are_marked(tmp_path: Path) -> None:
+def test_tap_cells_not_above_the_datasets_score_by_their_se_are_marked(tmp_path: Path) -> None:
     from sb3_tap.zoo.tables import NEAR_DATA_MARKER
 
     def row(algo: str, dataset: str, seed: int, score: float, se: float, dataset_score: float | None) -> ResultRow:
@@ -464,7 +466,7 @@ def test_tap_cells_within_their_se_of_the_datasets_score_are_marked(tmp_path: Pa
     rows = [
         row("tap", "Medium", 0, 50.0, 9.0, 52.7),  # two seeds: mean 52.0, s.e. over seeds 2.0 (not the episodes' 9.0)
         row("tap", "Medium", 1, 54.0, 9.0, 52.7),
-        row("tap", "Expert", 0, 80.0, 1.0, 110.0),  # far below the data: no mark
+        row("tap", "Expert", 0, 80.0, 1.0, 110.0),  # far below the data: worse than it, marked too
         row("tap", "Replay", 0, 30.0, 2.0, 31.0),  # one seed: within the run's s.e. over episodes
         row("tap", "Random", 0, 5.0, 2.0, None),  # an older run's result.json: no dataset score, no mark
         row("bc", "Medium", 0, 52.0, 1.0, 52.7),  # not a planner: never marked
@@ -472,14 +474,15 @@ def test_tap_cells_within_their_se_of_the_datasets_score_are_marked(tmp_path: Pa
     datasets = [("Medium", "Hopper"), ("Expert", "Hopper"), ("Replay", "Hopper"), ("Random", "Hopper")]
     lines = markdown_table(rows, datasets, ["bc", "tap"]).splitlines()
     assert lines[2] == f"| Medium | Hopper | **52.0** | **52.0 ± 2.0** {NEAR_DATA_MARKER} |"  # a tie: both bold
-    assert lines[3] == "| Expert | Hopper | — | **80.0** (1 seed) |"
+    assert lines[3] == f"| Expert | Hopper | — | **80.0** (1 seed) {NEAR_DATA_MARKER} |"
     assert lines[4] == f"| Replay | Hopper | — | **30.0** (1 seed) {NEAR_DATA_MARKER} |"
     assert lines[5] == "| Random | Hopper | — | **5.0** (1 seed) |"
     (footnote,) = [line for line in lines if line.startswith(f"{NEAR_DATA_MARKER}: ")]
-    assert "within its standard error" in footnote and "planning adds nothing over the data there" in footnote
+    assert "by more than its standard error" in footnote and "planning adds nothing over the data there" in footnote
     # further from the data: 50 and 60 (mean 55.0, s.e. 5.0) is within 2.3 of 52.7, so take 58 and 60 (59.0 +- 1.0)
     rows[0], rows[1] = row("tap", "Medium", 0, 58.0, 9.0, 52.7), row("tap", "Medium", 1, 60.0, 9.0, 52.7)
-    rows[3] = row("tap", "Replay", 0, 30.0, 0.5, 31.0)
+    rows[2] = row("tap", "Expert", 0, 112.0, 1.0, 110.0)  # 2 above, s.e. 1
+    rows[3] = row("tap", "Replay", 0, 31.6, 0.5, 31.0)  # 0.6 above, s.e. 0.5
     table = markdown_table(rows, datasets, ["bc", "tap"])
     assert NEAR_DATA_MARKER not in table
 

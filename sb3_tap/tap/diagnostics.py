@@ -8,8 +8,8 @@ which also keeps the prior's first-code distribution and the last step's penalis
 With ``deterministic=True`` (evaluation's default) every observation is planned with the generator the evaluation used
 for it, so the plans are the ones the evaluation executed.
 
-``sb3-tap evaluate`` prints them for a TAP run whose score is within its standard error of the dataset's own score
-(``sb3_tap.zoo.tables.adds_nothing_over_data``, the check the sweep tables mark such cells with).
+``sb3-tap evaluate`` prints them for a TAP run whose score is not above the dataset's own score by more than its
+standard error (``sb3_tap.zoo.tables.adds_nothing_over_data``, the check the sweep tables mark such cells with).
 """
 
 from __future__ import annotations

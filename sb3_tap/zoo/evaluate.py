@@ -17,12 +17,12 @@ Each evaluation writes its own report, ``RUN_DIR/evaluation_<model>_seed<S>_<N>e
 holds what changes the figure: model, seeds, episodes, envs, stochastic actions, planning changes), and never
 replaces an existing report unless asked (``overwrite=True``, ``--overwrite``).
 
-A TAP evaluation also says whether planning adds anything over the data: when its normalised score is within its
-standard error (over episodes) of the dataset's own score, the report flags it (``planning_adds_nothing``; the sweep
-tables mark such cells alike) and holds the planning diagnostics of up to :data:`GUARD_STATES` of the states it
-visited (``planning_diagnostics``: the prior's peakedness, how often the OOD penalty binds, the predicted return
-against the data's, the first actions' distance from the data's; :mod:`sb3_tap.tap.diagnostics`), and the printed
-lines show them (:func:`check_planning_adds_something`).
+A TAP evaluation also says whether planning adds anything over the data: when its normalised score is not above the
+dataset's own score by more than its standard error (over episodes), within it or below it, the report flags it
+(``planning_adds_nothing``; the sweep tables mark such cells alike) and holds the planning diagnostics of up to
+:data:`GUARD_STATES` of the states it visited (``planning_diagnostics``: the prior's peakedness, how often the OOD
+penalty binds, the predicted return against the data's, the first actions' distance from the data's;
+:mod:`sb3_tap.tap.diagnostics`), and the printed lines show them (:func:`check_planning_adds_something`).
 
 With ``n_envs > 1`` the envs step side by side in a ``DummyVecEnv`` and the model gets one batched ``predict`` call per
 step (TAP and TT plan for all envs at once). Each env runs its share of the episodes, as in SB3's ``evaluate_policy``,
@@ -681,7 +681,8 @@ def check_planning_adds_something(
     deterministic: bool,
     max_states: int = GUARD_STATES,
 ) -> None:
-    """TAP's guard: flag a score within its standard error of the dataset's own score, with the planning diagnostics.
+    """TAP's guard: flag a score not above the dataset's own score by more than its standard error, with the planning
+    diagnostics.
 
     Sets ``report["planning_adds_nothing"]`` (:func:`sb3_tap.zoo.tables.adds_nothing_over_data` of the
     normalised score, its s.e. over episodes and the dataset's own score; None when the report lacks one of them).
@@ -776,10 +777,10 @@ def planning_flag_lines(report: dict[str, Any]) -> list[str]:
     from sb3_tap.tap.diagnostics import PlanningDiagnostics
 
     score = report["normalized_score"]
+    where = "within the s.e." if abs(score["mean"] - report["dataset_score"]) <= score["se"] else "below it"
     lines = [
         f"planning adds nothing over the data here: score {score['mean']:.1f} +- {score['se']:.1f} vs the dataset's own "
-        f"{report['dataset_score']:.1f} (within the s.e.); what the planner did at "
-        "the states it visited:"
+        f"{report['dataset_score']:.1f} ({where}); what the planner did at the states it visited:"
     ]
     stored = report.get("planning_diagnostics")
     if not stored:

@@ -10,9 +10,9 @@ second table in the same layout follows: the success rate (%), ``mean ± s.e.`` 
 datasets that have one; ``results.csv`` then has ``success_rate`` and ``success_rate_se`` columns. Without any, neither
 the table nor the columns appear.
 
-A TAP cell whose mean is within its standard error (over seeds; over the run's episodes for a single seed) of the
-dataset's own score (``dataset_score`` in ``result.json``: the mean normalised return of the dataset's episodes) is
-marked :data:`NEAR_DATA_MARKER`, with a footnote: planning adds nothing over the data there
+A TAP cell whose mean is not above the dataset's own score (``dataset_score`` in ``result.json``: the mean normalised
+return of the dataset's episodes) by more than its standard error (over seeds; over the run's episodes for a single
+seed), within it or below it, is marked :data:`NEAR_DATA_MARKER`, with a footnote: planning adds nothing over the data there
 (:func:`adds_nothing_over_data`, the check ``sb3-tap evaluate`` flags such a run with). ``results.csv`` then has a
 ``dataset_score`` column; runs whose ``result.json`` lacks it (older runs) get no marker.
 
@@ -75,12 +75,13 @@ TUNED_FIELDS = ["tuned"]
 TUNED_MARKER = "†"
 #: The algorithms whose cells are checked against the dataset's own score (planners: the data is what they improve on).
 GUARDED_ALGOS = ("tap",)
-#: The mark of a cell within its standard error of the dataset's own score.
+#: The mark of a cell not above the dataset's own score by more than its standard error (within it, or below).
 NEAR_DATA_MARKER = "≈data"
 
 
 def adds_nothing_over_data(score: float | None, se: float | None, dataset_score: float | None) -> bool:
-    """Whether a score is within its standard error of the dataset's own score: planning adds nothing over the data.
+    """Whether a score is not above the dataset's own score by more than its standard error: planning adds nothing over
+    the data (a score within its s.e. of the data's: imitation; below it by more: worse than the data).
 
     ``sb3-tap evaluate`` flags a TAP run with it (its score and s.e. over episodes), the tables mark a TAP cell (the
     mean and s.e. over seeds).
@@ -95,7 +96,7 @@ def adds_nothing_over_data(score: float | None, se: float | None, dataset_score:
     values = (float(score), float(se), float(dataset_score))
     if not all(np.isfinite(values)):
         return False
-    return abs(values[0] - values[2]) <= values[1]
+    return values[0] - values[2] <= values[1]
 
 
 def dataset_labels(dataset_ids: Sequence[str]) -> tuple[str, str]:
@@ -260,8 +261,8 @@ def score_cells(rows: Sequence[ResultRow]) -> dict[tuple[str, str, str], list[fl
 
 
 def near_data_cells(rows: Sequence[ResultRow]) -> set[tuple[str, str, str]]:
-    """The ``(dataset, environment, algo)`` cells of :data:`GUARDED_ALGOS` whose mean score over seeds is within its
-    standard error over seeds (for one seed: the run's s.e. over episodes) of the dataset's own score
+    """The ``(dataset, environment, algo)`` cells of :data:`GUARDED_ALGOS` whose mean score over seeds is not above the
+    dataset's own score by more than its standard error over seeds (for one seed: the run's s.e. over episodes)
     (:func:`adds_nothing_over_data`); a cell none of whose runs knows the dataset's score is never marked.
 
     :param rows: the finished runs
@@ -389,11 +390,12 @@ def markdown_table(
     if any((*key, algo) in near_data for key in datasets for algo in algos):
         lines.append("")
         lines.append(
-            f"{NEAR_DATA_MARKER}: the mean is within its standard error (over seeds; over the run's episodes for one "
-            "seed) of the dataset's own score, the mean normalised return of its episodes: planning adds nothing over "
-            "the data there. `sb3-tap evaluate --path RUN_DIR` flags such a run and prints its planning diagnostics "
-            "(the prior's peakedness, how often the OOD penalty binds, the predicted return against the data's, the "
-            "first actions' distance from the data's)."
+            f"{NEAR_DATA_MARKER}: the mean is not above the dataset's own score (the mean normalised return of its"
+            " episodes) by more than its standard error (over seeds; over the run's episodes for one seed), "
+            "within it or below it: planning adds nothing over the data there. `sb3-tap evaluate --path RUN_DIR` "
+            "flags such a run and prints its planning diagnostics (the prior's peakedness, how often the OOD "
+            "penalty binds, the predicted return against the data's, the first actions' distance from the "
+            "data's)."
         )
     shown = {key: evidence for key, evidence in tuned.items() if key[:2] in set(datasets) and key[2] in algos}
     if shown:
