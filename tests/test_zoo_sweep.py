@@ -199,7 +199,7 @@ def test_sweep_bad_input(tiny_dataset_id: str, tmp_path: Path, capsys: pytest.Ca
     err = bad_sweep(capsys, path)
     assert "sweep run bc on" in err and "'learning_rat' (did you mean 'learning_rate'?)" in err
     write_sweep(path, [tiny_dataset_id], {"bc": {"seeds": "zero"}})
-    assert "seeds of algos.bc must be an integer" in bad_sweep(capsys, path)
+    assert f"seeds of algos.bc of {path} must be an integer" in bad_sweep(capsys, path)
     assert "file not found" in bad_sweep(capsys, tmp_path / "missing.yml")
     write_sweep(path, [tiny_dataset_id, {"ids": [tiny_dataset_id], "label": "Other"}], {"bc": {}, "BC": {}})
     assert "'BC' is 'bc' again" in bad_sweep(capsys, path)

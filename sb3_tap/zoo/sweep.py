@@ -201,7 +201,7 @@ def parse_sweep(data: Any, source: str, log_folder: str | None = None, default_n
         _unknown_keys(spec, ALGO_KEYS, f"algos.{raw_name} of {source}")
         sweep.algos.append(algo)
         algo_params = deep_merge(params, check_mapping(spec.get("params"), f"algos.{raw_name}.params of {source}"))
-        algo_seeds = _seeds(spec["seeds"], f"algos.{raw_name}") if "seeds" in spec else None
+        algo_seeds = _seeds(spec["seeds"], f"algos.{raw_name} of {source}") if "seeds" in spec else None
         profile = spec.get("profile", data.get("profile"))
         for dataset_index, dataset in enumerate(datasets):
             seeds = algo_seeds or dataset.seeds or default_seeds
