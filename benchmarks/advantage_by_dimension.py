@@ -54,20 +54,31 @@ def mean_and_se(runs: list[tuple[float, float]]) -> tuple[float, float]:
     return float(np.mean(scores)), standard_error(scores) if len(scores) > 1 else runs[0][1]
 
 
-def reevaluated(rows: list[ResultRow], folders: list[Path]) -> tuple[list[ResultRow], int]:
+def reevaluated(rows: list[ResultRow], folders: list[Path]) -> tuple[list[ResultRow], int, list[str]]:
     """The rows with the scores of a later evaluation on more episodes where one exists (``FOLDER/<algo>/<run
-    name>.json``, an ``sb3-tap evaluate`` report, as ``studies/adroit/reevaluate.py`` writes them), and how many."""
-    replaced, out = 0, []
-    for row in rows:
+    name>.json``, an ``sb3-tap evaluate`` report, as ``studies/adroit/reevaluate.py`` writes them), how many were
+    replaced, and the runs left out: in a cell (dataset, algorithm) some of whose runs were evaluated again, a run that
+    was not (its model lost) is dropped rather than mixed in, so that every cell's seeds come from one kind of
+    evaluation."""
+    replaced, out, dropped = 0, [], []
+    reports: dict[int, Path] = {}
+    for index, row in enumerate(rows):
         candidates = (folder / row.algo / f"{Path(row.run_dir).name}.json" for folder in folders)
         report = next((path for path in candidates if path.is_file()), None)
-        if report is None:
-            out.append(row)
+        if report is not None:
+            reports[index] = report
+    evaluated_cells = {(rows[index].dataset, rows[index].environment, rows[index].algo) for index in reports}
+    for index, row in enumerate(rows):
+        if index not in reports:
+            if (row.dataset, row.environment, row.algo) in evaluated_cells:
+                dropped.append(f"{row.algo} {Path(row.run_dir).name}")
+            else:
+                out.append(row)
             continue
-        score = json.loads(report.read_text())["normalized_score"]
+        score = json.loads(reports[index].read_text())["normalized_score"]
         out.append(dataclasses.replace(row, normalized_score=score["mean"], normalized_score_se=score["se"]))
         replaced += 1
-    return out, replaced
+    return out, replaced, dropped
 
 
 def advantage_rows(rows: list[ResultRow]) -> list[dict[str, object]]:
@@ -184,12 +195,17 @@ def main() -> None:
         print("not found (skipped): " + ", ".join(map(str, missing)))
     if not sources:
         raise SystemExit(f"expected at least one results.csv, found none of {[str(p) for p in args.results]}")
-    rows, replaced = reevaluated([row for path in sources for row in read_csv(path)], args.reevaluated)
+    rows, replaced, dropped = reevaluated([row for path in sources for row in read_csv(path)], args.reevaluated)
     records = advantage_rows(rows)
     text = markdown(records, sources, shlex.join(["python", "benchmarks/advantage_by_dimension.py", *sys.argv[1:]]))
     if args.reevaluated:
         folders = ", ".join(f"`{folder}`" for folder in args.reevaluated)
-        text += f"\n{replaced} runs scored by their later evaluation on more episodes instead (from {folders}).\n"
+        text += f"\n{replaced} runs scored by their later evaluation on more episodes instead (from {folders})"
+        text += (
+            f"; left out, as their cells' other runs were evaluated again and theirs was not: {', '.join(dropped)}.\n"
+            if dropped
+            else ".\n"
+        )
     args.out.with_suffix(".md").write_text(text)
     plot(records, args.out.with_suffix(".png"))
     print(text)

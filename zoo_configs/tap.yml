@@ -189,7 +189,7 @@ profiles:
     # reference's horizon rule gains +18.1 +- 2.5 on hopper medium-replay (3 models x 10 episodes, every model gains) but
     # loses on hopper expert (-36.6 +- 11.7), hopper medium-expert (-17.9 +- 24.4), Ant medium (-81.6 +- 3.1) and
     # halfcheetah medium-replay (-3.7 +- 1.7, 30 pairs); elsewhere the package's cumulative rule stays. On the sweep's own
-    # episodes (`sb3-tap sweep ... --replan`) hopper medium-replay went from 34.3 +- 3.3 to 53.8 +- 8.7 (3 seeds).
+    # episodes (`sb3-tap sweep ... --replan`) hopper medium-replay went from 34.3 +- 3.3 to 53.8 +- 8.8 (3 seeds).
     "*/hopper/medium-replay-*":
       tuned_on_its_own_evaluation: "the OOD rule, by a planning A/B on this dataset's own models (studies/tap_score/results/tap_ablations/cpu_profile_planning/table.md)"
       policy_kwargs:
