@@ -7,6 +7,7 @@ from typing import Any, ClassVar
 import torch
 from gymnasium import spaces
 from stable_baselines3.common.distributions import SquashedDiagGaussianDistribution
+from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.torch_layers import create_mlp
 from stable_baselines3.common.type_aliases import Schedule
 from torch import nn
@@ -60,7 +61,8 @@ class BCPolicy(OfflinePolicy):
         log_prob = self.distribution.proba_distribution(mean, log_std).log_prob(actions.clamp(-1 + eps, 1 - eps))
         return -log_prob.mean()
 
-    def _predict(self, observation: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
+    # a tensor, never SB3's dict of tensors: OfflinePolicy refuses all observation spaces but flat Boxes
+    def _predict(self, observation: torch.Tensor, deterministic: bool = False) -> torch.Tensor:  # type: ignore[override]
         normalized = self.normalize_observation(observation.float())
         if self.distribution is None:
             return torch.tanh(self.net(normalized))
@@ -78,7 +80,7 @@ class BC(TransitionOfflineAlgorithm):
     :param kwargs: the remaining :class:`~sb3_tap.common.offline_algorithm.OfflineAlgorithm` arguments
     """
 
-    policy_aliases: ClassVar[dict[str, type[OfflinePolicy]]] = {"MlpPolicy": BCPolicy}
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": BCPolicy}
     policy: BCPolicy
 
     def __init__(

@@ -21,10 +21,11 @@ it is 0 here by default.
 from __future__ import annotations
 
 import math
-from typing import Any, ClassVar
+from typing import Any, ClassVar, cast
 
 import torch
 from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import Schedule
 from stable_baselines3.common.utils import polyak_update
 from torch import nn
@@ -97,7 +98,8 @@ class CQLPolicy(OfflinePolicy):
         self.ent_coef_optimizer = torch.optim.Adam([self.log_ent_coef], lr=actor_learning_rate)
         self.alpha_prime_optimizer = torch.optim.Adam([self.log_alpha_prime], lr=critic_lr)
 
-    def _predict(self, observation: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
+    # a tensor, never SB3's dict of tensors: OfflinePolicy refuses all observation spaces but flat Boxes
+    def _predict(self, observation: torch.Tensor, deterministic: bool = False) -> torch.Tensor:  # type: ignore[override]
         return self.actor(self.normalize_observation(observation.float()), deterministic=deterministic)
 
 
@@ -125,10 +127,11 @@ class CQL(TransitionOfflineAlgorithm):
     :param kwargs: the remaining :class:`~sb3_tap.common.offline_algorithm.OfflineAlgorithm` arguments
     """
 
-    policy_aliases: ClassVar[dict[str, type[OfflinePolicy]]] = {"MlpPolicy": CQLPolicy}
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": CQLPolicy}
     #: set by _make_policy from the algorithm's settings (policy_kwargs may override them)
     policy_arguments: ClassVar[tuple[str, ...]] = ("actor_learning_rate", "initial_ent_coef")
     policy: CQLPolicy
+    policy_class: type[CQLPolicy]
 
     def __init__(
         self,
@@ -179,7 +182,7 @@ class CQL(TransitionOfflineAlgorithm):
 
     def _setup_model(self) -> None:
         super()._setup_model()
-        action_dim = int(self.action_space.shape[0])
+        action_dim = int(cast(spaces.Box, self.action_space).shape[0])  # a Box: super()._setup_model refuses others
         self._target_entropy = -float(action_dim) if self.target_entropy == "auto" else float(self.target_entropy)
 
     def _conservative_logsumexp(

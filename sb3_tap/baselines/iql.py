@@ -16,10 +16,11 @@ Defaults are the paper's locomotion settings; ``reward_scaling="locomotion"`` ap
 from __future__ import annotations
 
 import math
-from typing import Any, ClassVar, Literal
+from typing import Any, ClassVar, Literal, cast
 
 import torch
 from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import Schedule
 from stable_baselines3.common.utils import polyak_update
 from torch import nn
@@ -119,9 +120,10 @@ class IQLPolicy(OfflinePolicy):
         """Per-sample log-likelihood of dataset actions (minus the squared error for the deterministic actor)."""
         if self.deterministic_actor:
             return -(self.actor(normalized_obs) - actions).pow(2).sum(dim=-1)
-        return self.actor.log_prob(normalized_obs, actions)
+        return cast(GaussianActor, self.actor).log_prob(normalized_obs, actions)  # not deterministic: the Gaussian one
 
-    def _predict(self, observation: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
+    # a tensor, never SB3's dict of tensors: OfflinePolicy refuses all observation spaces but flat Boxes
+    def _predict(self, observation: torch.Tensor, deterministic: bool = False) -> torch.Tensor:  # type: ignore[override]
         return self.actor(self.normalize_observation(observation.float()), deterministic=deterministic)
 
 
@@ -145,10 +147,11 @@ class IQL(TransitionOfflineAlgorithm):
         :class:`~sb3_tap.common.offline_algorithm.OfflineAlgorithm`
     """
 
-    policy_aliases: ClassVar[dict[str, type[OfflinePolicy]]] = {"MlpPolicy": IQLPolicy}
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": IQLPolicy}
     #: set by _make_policy from the algorithm's settings (the actor's rate is the algorithm's at every update anyway)
     policy_arguments: ClassVar[tuple[str, ...]] = ("actor_learning_rate",)
     policy: IQLPolicy
+    policy_class: type[IQLPolicy]
 
     def __init__(
         self,
@@ -270,5 +273,6 @@ class IQL(TransitionOfflineAlgorithm):
             "train/actor_learning_rate": actor_lr,
         }
         if not policy.deterministic_actor:
-            metrics["train/actor_log_std"] = policy.actor.log_std.detach().clamp(*policy.log_std_bounds).mean()
+            log_std = cast(nn.Parameter, policy.actor.log_std)  # IQL's Gaussian actor learns one per action dimension
+            metrics["train/actor_log_std"] = log_std.detach().clamp(*policy.log_std_bounds).mean()
         return metrics

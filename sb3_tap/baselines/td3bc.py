@@ -18,6 +18,7 @@ from typing import Any, ClassVar
 
 import torch
 from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import Schedule
 from stable_baselines3.common.utils import polyak_update
 from torch import nn
@@ -62,7 +63,8 @@ class TD3BCPolicy(OfflinePolicy):
         self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=lr_schedule(1))
         self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=lr_schedule(1))
 
-    def _predict(self, observation: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
+    # a tensor, never SB3's dict of tensors: OfflinePolicy refuses all observation spaces but flat Boxes
+    def _predict(self, observation: torch.Tensor, deterministic: bool = False) -> torch.Tensor:  # type: ignore[override]
         # A deterministic policy: no exploration noise is added offline, whatever ``deterministic`` says.
         return self.actor(self.normalize_observation(observation.float()))
 
@@ -83,7 +85,7 @@ class TD3BC(TransitionOfflineAlgorithm):
     :param kwargs: the remaining :class:`~sb3_tap.common.offline_algorithm.OfflineAlgorithm` arguments
     """
 
-    policy_aliases: ClassVar[dict[str, type[OfflinePolicy]]] = {"MlpPolicy": TD3BCPolicy}
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": TD3BCPolicy}
     policy: TD3BCPolicy
 
     def __init__(

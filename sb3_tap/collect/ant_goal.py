@@ -61,12 +61,13 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from stable_baselines3 import SAC
+from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
 from sb3_tap.collect.rollouts import collect_episodes
@@ -316,7 +317,7 @@ class GoalTraining:
     policy_path: Path
 
 
-def _write_atomically(path: Path, write: Callable[[Path], None]) -> None:
+def _write_atomically(path: Path, write: Callable[[Path], object]) -> None:
     """``write(tmp)`` then rename to ``path``, so that an interruption never leaves a half-written file (the temporary
     name ends in ``.tmp``: SB3's savers add no ``.zip`` / ``.pkl`` suffix to a name that has one)."""
     tmp = path.with_name(f".{path.name}.tmp")
@@ -387,6 +388,8 @@ class GoalProgressCallback(BaseCallback):
     :param seconds: training wall time of the previous sessions
     :param verbose: 1 prints each row
     """
+
+    model: SAC  # BaseCallback types it as any algorithm; this one checkpoints a SAC run's replay buffer
 
     def __init__(
         self,
@@ -596,7 +599,8 @@ def train_goal_policy(
         model.load_replay_buffer(_buffer_path(work, resumed_from))
         model.set_random_seed(int(seed) + resumed_from)
         if verbose:
-            print(f"Resuming {work} from step {resumed_from} ({model.replay_buffer.size()} transitions in the buffer)")
+            buffer = cast(ReplayBuffer, model.replay_buffer)  # load_replay_buffer has just set it
+            print(f"Resuming {work} from step {resumed_from} ({buffer.size()} transitions in the buffer)")
     else:
         model = _new_model(env, settings, int(seed), device)
     progress = GoalProgressCallback(work, config, eval_env, rows, rows[-1]["seconds"] if rows else 0.0, verbose)

@@ -19,6 +19,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.logger import TensorBoardOutputFormat, Video
+from stable_baselines3.common.type_aliases import PolicyPredictor
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_tap.common.active_envs import ActiveEnvsPredictor
@@ -60,7 +61,7 @@ class EvaluatedEpisodes(NamedTuple):
 
 
 def evaluate_episodes(
-    model: BaseAlgorithm,
+    model: PolicyPredictor,
     env: gym.Env | VecEnv,
     n_eval_episodes: int,
     deterministic: bool,
@@ -86,7 +87,7 @@ def evaluate_episodes(
     through ``evaluate_policy``'s callback at the episodes ``evaluate_policy`` itself counts
     (:class:`~sb3_tap.common.success.EpisodeSuccesses`).
 
-    :param model: the agent
+    :param model: the agent (anything with SB3's ``predict``: a model, or a wrapper that times its calls)
     :param env: evaluation env or VecEnv
     :param n_eval_episodes: episodes to run
     :param deterministic: deterministic actions

@@ -6,7 +6,7 @@ dimensions (CQL evaluates its critics on ``(batch, n_actions, dim)`` inputs).
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, cast
 
 import torch
 from stable_baselines3.common.distributions import DiagGaussianDistribution, SquashedDiagGaussianDistribution
@@ -96,11 +96,13 @@ class QNetworks(nn.Module):
         :param actions: ``(*batch_shape, action_dim)``
         """
         inputs = torch.cat([observations, actions], dim=-1)
-        return torch.stack([forward_fp32_head(q_net, inputs).squeeze(-1) for q_net in self.q_networks])
+        # the ModuleList holds build_mlp's Sequentials (it types its entries as any Module)
+        return torch.stack([forward_fp32_head(cast(nn.Sequential, q_net), inputs).squeeze(-1) for q_net in self.q_networks])
 
     def q1(self, observations: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """The first critic only (TD3's actor loss), shape ``batch_shape``."""
-        return forward_fp32_head(self.q_networks[0], torch.cat([observations, actions], dim=-1)).squeeze(-1)
+        first = cast(nn.Sequential, self.q_networks[0])  # a build_mlp Sequential, as in forward
+        return forward_fp32_head(first, torch.cat([observations, actions], dim=-1)).squeeze(-1)
 
     def min_q(self, observations: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """Minimum over the critics (clipped double-Q), shape ``batch_shape``."""

@@ -26,9 +26,9 @@ import math
 import pathlib
 import time
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from contextlib import AbstractContextManager, nullcontext
-from typing import Any, ClassVar, NoReturn, TypeVar
+from typing import Any, ClassVar, NoReturn, TypeVar, cast
 
 import gymnasium as gym
 import numpy as np
@@ -44,6 +44,7 @@ from stable_baselines3.common.callbacks import (
     StopTrainingOnMaxEpisodes,
 )
 from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.save_util import recursive_getattr, recursive_setattr
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.vec_env import VecEnv, unwrap_vec_normalize
@@ -83,16 +84,18 @@ def describe_spaces_mismatch(
         return f"observation space of {given_what} does not match {expected_what}: expected {exp_obs}, given {giv_obs}{hint}"
     if not isinstance(giv_act, spaces.Box) or exp_act.shape != giv_act.shape:
         return f"action space of {given_what} does not match {expected_what}: expected {exp_act}, given {giv_act}"
+    exp_act = cast(spaces.Box, exp_act)  # models act in Box spaces only (_setup_model refuses others)
     if not (np.allclose(exp_act.low, giv_act.low) and np.allclose(exp_act.high, giv_act.high)):
         return f"action bounds of {given_what} do not match {expected_what}: expected {exp_act}, given {giv_act}"
     return None
 
 
-def _callback_tree(callback: BaseCallback | None) -> list[BaseCallback]:
-    """``callback`` and every callback inside it (CallbackList entries, an EventCallback's child, EvalCallback's)."""
+def _callback_tree(callback: BaseCallback | Callable[..., Any] | None) -> list[BaseCallback | Callable[..., Any]]:
+    """``callback`` and every callback inside it (CallbackList entries, an EventCallback's child, EvalCallback's); a
+    plain function (which ``learn`` takes too, SB3 wraps it later) is one callback."""
     if callback is None:
         return []
-    found = [callback]
+    found: list[BaseCallback | Callable[..., Any]] = [callback]
     for child in getattr(callback, "callbacks", None) or ():
         found += _callback_tree(child)
     for name in ("callback", "callback_on_new_best"):
@@ -102,7 +105,7 @@ def _callback_tree(callback: BaseCallback | None) -> list[BaseCallback]:
     return found
 
 
-def _check_offline_callbacks(callback: BaseCallback | None) -> None:
+def _check_offline_callbacks(callback: BaseCallback | Callable[..., Any] | None) -> None:
     """Refuse callbacks that count the training env's episodes: offline training steps no env, so none ends."""
     for found in _callback_tree(callback):
         if isinstance(found, StopTrainingOnMaxEpisodes):
@@ -150,7 +153,7 @@ class OfflineAlgorithm(BaseAlgorithm):
     :param _init_setup_model: build the networks now (False when loading)
     """
 
-    policy_aliases: ClassVar[dict[str, type[OfflinePolicy]]] = {}
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {}  # typed as SB3's; the values are OfflinePolicy classes
     #: names :meth:`set_planning` (and :meth:`load`) accept; empty for algorithms that act with a policy network
     planning_settings: ClassVar[tuple[str, ...]] = ()
     #: policy constructor arguments that ``_make_policy`` sets from the algorithm's own settings: a ``policy_kwargs``
@@ -159,6 +162,7 @@ class OfflineAlgorithm(BaseAlgorithm):
     #: attributes deleted since files were saved: :meth:`load` drops those at their former defaults, refuses the others
     removed_settings: ClassVar[RemovedSettings | None] = None
     policy: OfflinePolicy
+    policy_class: type[OfflinePolicy]  # an alias's or the given class (SB3 types it as any BasePolicy)
 
     def __init__(
         self,
@@ -311,7 +315,9 @@ class OfflineAlgorithm(BaseAlgorithm):
 
     def _make_policy(self) -> OfflinePolicy:
         """Build the policy (networks and optimizers); subclasses pass extra arguments here."""
-        return self.policy_class(self.observation_space, self.action_space, self.lr_schedule, **self._policy_kwargs())
+        # the concrete policies take the learning-rate schedule third (OfflinePolicy itself, which has no optimizer, does not)
+        make_policy: Callable[..., OfflinePolicy] = self.policy_class
+        return make_policy(self.observation_space, self.action_space, self.lr_schedule, **self._policy_kwargs())
 
     def _policy_kwargs(self) -> dict[str, Any]:
         """The policy's constructor arguments from ``policy_kwargs``; a planning policy rebuilt from a model file takes

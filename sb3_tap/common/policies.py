@@ -36,6 +36,9 @@ class OfflinePolicy(BasePolicy):
 
     obs_mean: torch.Tensor  # buffers
     obs_std: torch.Tensor
+    # SB3 types them as any Space; the constructor below refuses all but Boxes
+    observation_space: spaces.Box
+    action_space: spaces.Box
     #: constructor arguments a subclass keeps as attributes of the same name: saved with the policy, so that
     #: ``policy.save`` / ``Policy.load`` (and SB3) rebuild it with them
     constructor_attributes: ClassVar[tuple[str, ...]] = ()
@@ -237,7 +240,7 @@ class PlanningPolicy(OfflinePolicy):
     """
 
     #: the planner's settings dataclass
-    planning_config_class: ClassVar[type]
+    planning_config_class: ClassVar[type[Any]]  # not a bare type: isinstance would narrow to object, no dataclass
     #: settings beside the dataclass's fields that :meth:`set_planning` takes (read as attributes of the policy)
     planning_extras: ClassVar[tuple[str, ...]] = ("planning_seed",)
     #: fields a trained model may not change -> why

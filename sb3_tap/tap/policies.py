@@ -127,6 +127,9 @@ class TAPPolicy(PlanningPolicy):
     planning: PlannerConfig
     token_mean: torch.Tensor  # buffers
     token_std: torch.Tensor
+    # set with the critic by build_critic (sb3_tap.tap.critic); absent on a policy without one
+    critic_q_optimizer: torch.optim.Optimizer
+    critic_v_optimizer: torch.optim.Optimizer
 
     def __init__(
         self,
@@ -426,6 +429,7 @@ class TAPPolicy(PlanningPolicy):
         self.check_actions(planned[:, : self.replan_every], batch[rows])
         return planned
 
-    def _predict(self, observation: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
+    # a tensor, never SB3's dict of tensors: OfflinePolicy refuses all observation spaces but flat Boxes
+    def _predict(self, observation: torch.Tensor, deterministic: bool = False) -> torch.Tensor:  # type: ignore[override]
         plan = self.plan(observation, deterministic)
         return plan.trajectory[:, 0, self.layout.action]

@@ -29,11 +29,11 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 import torch.nn.functional as F
+from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.common.utils import update_learning_rate
 
 from sb3_tap.common.offline_algorithm import DatasetLike, OfflineAlgorithm
-from sb3_tap.common.policies import OfflinePolicy
 from sb3_tap.common.sampling import ArraySampler
 from sb3_tap.common.schedules import LR_SCHEDULES, check_warmup, stage_learning_rate, warmup_updates
 from sb3_tap.common.settings import RemovedSettings, check_choice, is_integer, is_number
@@ -146,7 +146,7 @@ class TAP(OfflineAlgorithm, ValueCriticTraining):
         (``mixed_precision``, ``tensorboard_log``, ``verbose``, ``device``, ``seed``, ...)
     """
 
-    policy_aliases: ClassVar[dict[str, type[OfflinePolicy]]] = {"MlpPolicy": TAPPolicy}
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": TAPPolicy}
     planning_settings: ClassVar[tuple[str, ...]] = TAPPolicy.planning_setting_names()
     #: arguments TAP hands its policy itself (from its own arguments): in policy_kwargs they would clash
     policy_arguments: ClassVar[tuple[str, ...]] = (
@@ -176,6 +176,7 @@ class TAP(OfflineAlgorithm, ValueCriticTraining):
         **{f"critic_{name}": f"value_critic.{name}" for name in CRITIC_OPTIONS},
     }
     policy: TAPPolicy
+    policy_class: type[TAPPolicy]
 
     def __init__(
         self,

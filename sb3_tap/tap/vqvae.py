@@ -130,7 +130,7 @@ class ObjectiveHead:
     :param token_std: per-column std (token_dim,)
     """
 
-    def __init__(self, head: nn.Module, layout: TokenLayout, token_mean: torch.Tensor, token_std: torch.Tensor) -> None:
+    def __init__(self, head: nn.Linear, layout: TokenLayout, token_mean: torch.Tensor, token_std: torch.Tensor) -> None:
         columns = layout.objective_columns
         self.weight, self.bias = head.weight[columns], head.bias[columns]
         self.mean, self.std = token_mean[columns[:2]], token_std[columns[:2]]

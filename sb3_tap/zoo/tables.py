@@ -25,7 +25,7 @@ footnote naming the evidence: its score is not what an untuned default gives a n
 from __future__ import annotations
 
 import csv
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -361,7 +361,7 @@ def markdown_table(
     datasets: Sequence[tuple[str, str]] | None = None,
     algos: Sequence[str] | None = None,
     title: str | None = None,
-    group_means: dict[str, Sequence[str]] | None = None,
+    group_means: Mapping[str, Sequence[str]] | None = None,
 ) -> str:
     """The Table-1-style markdown table of ``rows``, followed by the same table of success rates (%) when some row
     has one (its datasets only; see the module docstring).
@@ -435,7 +435,7 @@ def _table_lines(
     cells: dict[tuple[str, str, str], list[float]],
     datasets: Sequence[tuple[str, str]],
     algos: Sequence[str],
-    group_means: dict[str, Sequence[str]],
+    group_means: Mapping[str, Sequence[str]],
     near_data: set[tuple[str, str, str]] | None = None,
     tuned: set[tuple[str, str, str]] | None = None,
 ) -> list[str]:

@@ -19,18 +19,20 @@ Limitation: TT conditions its plans on up to 4 past transitions with their real 
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import asdict
-from typing import Any, ClassVar
+from typing import Any, ClassVar, cast
 
 import numpy as np
 import torch
 from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 
 from sb3_tap.baselines.tt.model import DISCRETIZERS, Discretizer, TrajectoryGPT
 from sb3_tap.baselines.tt.planning import BeamPlan, BeamSearchConfig, beam_plan
 from sb3_tap.common.offline_algorithm import DatasetLike, OfflineAlgorithm
-from sb3_tap.common.policies import OfflinePolicy, PlanningPolicy, gamma_fixed_after_training
+from sb3_tap.common.policies import PlanningPolicy, gamma_fixed_after_training
 from sb3_tap.common.sampling import ArraySampler
 from sb3_tap.common.settings import RemovedSettings
 from sb3_tap.common.transformer import configure_adamw
@@ -143,7 +145,8 @@ class TTPolicy(PlanningPolicy):
         self.discretizer_method = discretizer
         self.sequence_length = sequence_length
         self.gamma = gamma
-        self.weight_decay, self.betas = weight_decay, tuple(betas)
+        # tuple(): a model file's JSON gives the betas back as a list (cast: tuple() of a pair types as any length)
+        self.weight_decay, self.betas = weight_decay, cast(tuple[float, float], tuple(betas))
         transition_dim = TokenLayout(self.obs_dim, self.action_dim, has_flag=False).token_dim
         self.model = TrajectoryGPT(
             self.obs_dim,
@@ -176,7 +179,7 @@ class TTPolicy(PlanningPolicy):
         )
         return data
 
-    def check_planning(self, config: Any, extras: dict[str, Any]) -> None:
+    def check_planning(self, config: Any, extras: Mapping[str, Any]) -> None:
         """The settings' own checks, with the model's transition size and block."""
         if not isinstance(config, BeamSearchConfig):
             raise ValueError(f"expected BeamSearchConfig planning settings, got {type(config).__name__}")
@@ -230,7 +233,8 @@ class TTPolicy(PlanningPolicy):
             self.set_training_mode(was_training)
         return actions, result
 
-    def _predict(self, observation: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
+    # a tensor, never SB3's dict of tensors: OfflinePolicy refuses all observation spaces but flat Boxes
+    def _predict(self, observation: torch.Tensor, deterministic: bool = False) -> torch.Tensor:  # type: ignore[override]
         actions, _ = self.plan(observation, deterministic)
         return actions.float()
 
@@ -257,7 +261,7 @@ class TT(OfflineAlgorithm):
     :param kwargs: the remaining :class:`~sb3_tap.common.offline_algorithm.OfflineAlgorithm` arguments
     """
 
-    policy_aliases: ClassVar[dict[str, type[OfflinePolicy]]] = {"MlpPolicy": TTPolicy}
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": TTPolicy}
     planning_settings: ClassVar[tuple[str, ...]] = TTPolicy.planning_setting_names()
     policy: TTPolicy
 
