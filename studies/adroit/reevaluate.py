@@ -8,8 +8,9 @@ sweep's own final evaluation (10 episodes) gives s.e. of 40-90 points on pen, an
 successes) and 244.9 on 15 other episodes (4 successes). This script keeps the sweep's table as it is and writes a
 second one from ``--episodes`` episodes per final model on env seeds ``--seed`` .. ``--seed + episodes - 1`` (the
 package's evaluation defaults, not the sweep's seed + 10000): each run's report goes to its run directory (``sb3-tap
-evaluate``'s file name), a copy to ``results/<sweep name>_<N>ep/<algo>/<run name>.json``, and the table to
-``results/<sweep name>_<N>ep/table.md``. Runs whose report exists are skipped: the command resumes.
+evaluate``'s file name), a copy to ``<out>/<sweep name>_<N>ep/<algo>/<run name>.json``, and the table to
+``<out>/<sweep name>_<N>ep/table.md`` (``--out``: this study's ``results/`` unless given). Runs whose report exists
+are skipped: the command resumes.
 """
 
 from __future__ import annotations
@@ -86,13 +87,16 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0, help="env seed of the first episode (episode i: seed + i)")
     parser.add_argument("--n-envs", type=int, default=None, help="envs side by side (default: one per episode)")
     parser.add_argument("--report-only", action="store_true", help="only rebuild the table from the copies on disk")
+    parser.add_argument(
+        "--out", type=Path, default=ROOT / "results", help="folder of the <sweep name>_<N>ep folder (default: this study's)"
+    )
     args = parser.parse_args()
 
     from sb3_tap.zoo.runs import RunDir
     from sb3_tap.zoo.sweep import load_sweep
 
     sweep = load_sweep(args.sweep, args.log_folder)
-    out = ROOT / "results" / f"{sweep.name}_{args.episodes}ep"
+    out = args.out / f"{sweep.name}_{args.episodes}ep"
     n_envs = args.n_envs or args.episodes
     reports: dict[tuple[str, str, int], dict[str, Any]] = {}
     missing: list[str] = []
