@@ -1,0 +1,32 @@
+policy: MlpPolicy
+n_timesteps: 10000
+eval_freq: 0
+eval_episodes: 10
+n_envs: 10
+eval_deterministic: true
+env_wrapper: null
+checkpoint_freq: 500
+log_interval: 100
+prior_start: 0.6
+batch_size: 128
+learning_rate: 0.0006
+sequence_length: 24
+latent_step: 3
+gamma: 0.99
+termination_penalty: null
+policy_kwargs:
+  n_layer: 3
+  n_head: 4
+  n_embd: 128
+  code_dim: 128
+  n_codes: 512
+  dropout: 0.0
+  horizon: 24
+  beam_width: 64
+  expansion: 4
+  ood_weight: 500.0
+  prob_threshold: 0.05
+  planner: beam
+learning_rate_schedule: cosine
+warmup: 0.05
+mixed_precision: true
