@@ -249,3 +249,28 @@ def test_the_guard_says_whether_the_score_is_at_the_data_or_below_it(mean: float
     assert report["planning_adds_nothing"] is True
     assert planning_flag_lines(report)[0].startswith(f"planning adds nothing over the data here: score {mean:.1f} +- 1.0")
     assert where in planning_flag_lines(report)[0]
+
+
+def test_printed_command_keeps_the_planning_changes_and_the_action_mode(tap_model_file: Path) -> None:
+    planning = ["--planning", "beam_width:4", "ood_weight:0"]
+    assert main(["evaluate", "--path", str(tap_model_file), "--episodes", "2", "--no-progress", *planning]) == 0
+    (report_file,) = tap_model_file.parent.glob("evaluation_*beam_width-4*.json")
+    report = json.loads(report_file.read_text())
+    command = shlex.split(report["command"])
+    assert command[-3:] == planning and "--stochastic" not in command
+    assert main([*command[1:], "--no-progress", "--overwrite"]) == 0  # the same file: the same model and settings
+    again = json.loads(report_file.read_text())
+    assert again["planning"] == report["planning"] == {"beam_width": 4, "ood_weight": 0}
+    assert again["returns"] == report["returns"]
+
+
+def test_the_command_writes_planning_values_as_yaml_reads_them() -> None:
+    import yaml
+
+    from sb3_tap.zoo.evaluate import evaluate_command
+
+    planning = {"ood_threshold": "horizon", "prob_threshold": 0.1, "bootstrap": None, "flag": True}
+    command = shlex.split(evaluate_command("run", "final", 0, 5, 5, deterministic=False, planning=planning))
+    assert "--stochastic" in command
+    values = command[command.index("--planning") + 1 :]
+    assert {key: yaml.safe_load(value) for key, value in (item.split(":", 1) for item in values)} == planning

@@ -250,7 +250,15 @@ def report_name(label: str, seed: int, episodes: int, n_envs: int, deterministic
     return re.sub(r"[^A-Za-z0-9_.+-]+", "-", "_".join(parts)) + ".json"
 
 
-def evaluate_command(run_path: str | Path, label: str | None, seed: int, episodes: int, n_envs: int) -> str:
+def evaluate_command(
+    run_path: str | Path,
+    label: str | None,
+    seed: int,
+    episodes: int,
+    n_envs: int,
+    deterministic: bool = True,
+    planning: Mapping[str, Any] | None = None,
+) -> str:
     """The ``sb3-tap evaluate`` command that evaluates a run's model as given (to print beside a figure).
 
     :param run_path: the run directory, or a model file
@@ -258,13 +266,20 @@ def evaluate_command(run_path: str | Path, label: str | None, seed: int, episode
     :param seed: seed of the first env reset
     :param episodes: episodes
     :param n_envs: envs side by side
+    :param deterministic: deterministic actions (False adds ``--stochastic``)
+    :param planning: planning settings changed for this evaluation (``--planning``; values written as YAML reads them)
     """
+    import json
     import shlex
 
     model = ["--model", label] if label is not None else []
+    mode = [] if deterministic else ["--stochastic"]
+    changed = [
+        f"{key}:{value if isinstance(value, str) else json.dumps(value)}" for key, value in sorted((planning or {}).items())
+    ]
     return shlex.join(
         ["sb3-tap", "evaluate", "--path", str(run_path), *model, "--seed", str(seed), "--episodes", str(episodes),
-         "--n-envs", str(n_envs)]
+         "--n-envs", str(n_envs), *mode, *(["--planning", *changed] if changed else [])]
     )  # fmt: skip
 
 
@@ -578,7 +593,9 @@ def build_report(
         "normalized_score": None,  # no reference scores in the dataset: returns only
         "reference_scores": None,
         "dataset_score": info.dataset_score if info is not None else None,
-        "command": evaluate_command(run.path, label, seed, settings.episodes, settings.n_envs),
+        "command": evaluate_command(
+            run.path, label, seed, settings.episodes, settings.n_envs, settings.deterministic, planning
+        ),
     }
     if references is not None:
         scores = normalize_returns(returns, references).tolist()
@@ -664,7 +681,9 @@ def evaluate(
         check_planning_adds_something(report, model, results.observations, datasets, settings.deterministic)
     if source.run is None:  # a lone model file: no run directory, and the command names the file
         report["run_dir"] = None
-        report["command"] = evaluate_command(source.file, None, seed, settings.episodes, settings.n_envs)
+        report["command"] = evaluate_command(
+            source.file, None, seed, settings.episodes, settings.n_envs, settings.deterministic, planning
+        )
     write_report(report, report_file)
     return report
 
