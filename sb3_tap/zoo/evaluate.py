@@ -794,9 +794,10 @@ def planning_flag_lines(report: dict[str, Any]) -> list[str]:
     from dataclasses import fields
 
     from sb3_tap.tap.diagnostics import PlanningDiagnostics
+    from sb3_tap.zoo.tables import position_to_data
 
     score = report["normalized_score"]
-    where = "within the s.e." if abs(score["mean"] - report["dataset_score"]) <= score["se"] else "below it"
+    where = position_to_data(score["mean"], score["se"], report["dataset_score"])
     lines = [
         f"planning adds nothing over the data here: score {score['mean']:.1f} +- {score['se']:.1f} vs the dataset's own "
         f"{report['dataset_score']:.1f} ({where}); what the planner did at the states it visited:"

@@ -79,24 +79,36 @@ GUARDED_ALGOS = ("tap",)
 NEAR_DATA_MARKER = "≈data"
 
 
+def position_to_data(score: float | None, se: float | None, dataset_score: float | None) -> str | None:
+    """Where a score sits against the dataset's own score when it is not above it by more than its standard error:
+    ``"within the s.e."`` (imitation) or ``"below it"`` (worse than the data); None when it is above by more, or when
+    a figure is unknown (None or not finite).
+
+    :param score: the mean normalised score (over episodes, or over seeds)
+    :param se: its standard error (over the same); 0 (a single episode) asks for the very same score
+    :param dataset_score: the mean normalised return of the dataset's episodes
+    """
+    if score is None or se is None or dataset_score is None:
+        return None
+    mean, error, data = float(score), float(se), float(dataset_score)
+    if not all(np.isfinite((mean, error, data))) or mean - data > error:
+        return None
+    return "within the s.e." if abs(mean - data) <= error else "below it"
+
+
 def adds_nothing_over_data(score: float | None, se: float | None, dataset_score: float | None) -> bool:
-    """Whether a score is not above the dataset's own score by more than its standard error: planning adds nothing over
-    the data (a score within its s.e. of the data's: imitation; below it by more: worse than the data).
+    """Whether a score is not above the dataset's own score by more than its standard error (:func:`position_to_data`):
+    planning adds nothing over the data.
 
     ``sb3-tap evaluate`` flags a TAP run with it (its score and s.e. over episodes), the tables mark a TAP cell (the
     mean and s.e. over seeds).
 
     :param score: the mean normalised score (over episodes, or over seeds)
-    :param se: its standard error (over the same); 0 (a single episode) asks for the very same score
+    :param se: its standard error (over the same)
     :param dataset_score: the mean normalised return of the dataset's episodes
     :return: False when any of them is unknown (None or not finite)
     """
-    if score is None or se is None or dataset_score is None:
-        return False
-    values = (float(score), float(se), float(dataset_score))
-    if not all(np.isfinite(values)):
-        return False
-    return values[0] - values[2] <= values[1]
+    return position_to_data(score, se, dataset_score) is not None
 
 
 def dataset_labels(dataset_ids: Sequence[str]) -> tuple[str, str]:
